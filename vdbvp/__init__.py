@@ -1,0 +1,3 @@
+"""vdbvp: continuation of periodic orbits of piecewise-smooth (Filippov) systems."""
+
+__version__ = "0.1.0"

@@ -1,0 +1,98 @@
+"""Command line: ``vdbvp orbit ...`` (and later ``vdbvp run FILE.yaml``).
+
+Every user error ends with one line on stderr and exit code 2, no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from . import __version__
+from .errors import VdbvpError
+from .expressions import evaluate
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2, instead of usage + message
+        self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def _number(text: str) -> float:
+    try:
+        return evaluate(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number")
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
+    return n
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="vdbvp", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"vdbvp {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    orb = sub.add_parser("orbit", help="periodic orbit of the vibration-driven system at a point",
+                         description="Periodic stick-slip orbit of the vibration-driven system "
+                                     "(Li & Jiang 2018) at (eps, alpha, phi).")
+    orb.add_argument("--eps", type=_number, required=True, help="friction ratio, in (0, 1)")
+    orb.add_argument("--alpha", type=_number, required=True,
+                     help="normal-force modulation, in [0, 1]")
+    orb.add_argument("--phi", type=_number, required=True,
+                     help="phase shift; numbers or expressions such as 2*pi/3")
+    orb.add_argument("--json", action="store_true", help="print the orbit as one JSON object")
+    orb.add_argument("--plot", metavar="FILE.png", help="draw v(t) (and x(t) with --periods)")
+    orb.add_argument("--periods", type=_positive_int, metavar="N",
+                     help="also draw the displacement x(t) over N periods")
+    orb.add_argument("--method", choices=["simulation"], default="simulation",
+                     help="how the orbit is computed")
+    orb.set_defaults(func=_cmd_orbit)
+    return parser
+
+
+def _cmd_orbit(args) -> None:
+    from .simulate import periodic_orbit
+    from .systems import VDS
+
+    params = {"eps": args.eps, "alpha": args.alpha, "phi": args.phi}
+    VDS.parameter_vector(params)        # domain errors before any work
+    orbit = periodic_orbit(VDS, params)
+    if args.plot:
+        if not args.plot.lower().endswith(".png"):
+            raise VdbvpError(f"--plot {args.plot}: the file name must end in .png")
+        from .plot import plot_orbit
+        plot_orbit(orbit, args.plot, periods=args.periods)
+    if args.json:
+        print(json.dumps(orbit.as_dict(), indent=2))
+    else:
+        print(f"eps={args.eps:.6g} alpha={args.alpha:.6g} phi={args.phi:.6g}: "
+              f"{orbit.orbit_type} {{{', '.join(orbit.signature)}}}, "
+              f"mean velocity {orbit.mean_velocity:.10g}")
+        for s in orbit.segments:
+            print(f"  {s.triplet or '?':4s} {s.mode:9s} t = {s.t_start:.12f} .. {s.t_end:.12f}")
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except VdbvpError as exc:
+        print(f"vdbvp: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("vdbvp: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

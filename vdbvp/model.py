@@ -1,0 +1,306 @@
+"""Hybrid (piecewise-smooth) systems written once as CasADi expressions.
+
+A :class:`HybridSystem` holds named states and parameters with domains, modes
+(vector fields), event functions, reset maps, transition rules and named
+segment types (the "triplets" of multi-segment orbits). The same symbolic
+definition feeds the simulator (through compiled numeric functions) and the
+collocation BVP (symbolically), so a system is written exactly once.
+
+Contract
+--------
+* States and parameters are scalar ``casadi.SX`` symbols made by
+  :meth:`HybridSystem.state` and :meth:`HybridSystem.parameter`.
+* A mode's vector field has one entry per state, in declaration order.
+* An event is a scalar expression; a transition says in which direction it
+  ends a mode (``+1``: crossing upwards, ``-1``: downwards).
+* A reset maps the state to a new state (``None`` is the identity).
+* Mode choice after an event (and at an initial point) is an ordered list of
+  :class:`Rule`; the first rule whose guards are all ``> 0`` wins.
+* At most one state is periodic (the phase of a periodic forcing); crossing a
+  multiple of its period is the Poincare section of the system.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from .errors import ModelError, ParameterError
+
+
+# --------------------------------------------------------------------- domains
+@dataclass(frozen=True)
+class Interval:
+    """Real interval; ``open_lo``/``open_hi`` exclude the end points."""
+
+    lo: float = -math.inf
+    hi: float = math.inf
+    open_lo: bool = False
+    open_hi: bool = False
+
+    def contains(self, x: float) -> bool:
+        lo_ok = x > self.lo if self.open_lo else x >= self.lo
+        hi_ok = x < self.hi if self.open_hi else x <= self.hi
+        return bool(lo_ok and hi_ok)
+
+    def __str__(self) -> str:
+        return "%s%g, %g%s" % ("(" if self.open_lo else "[", self.lo, self.hi,
+                               ")" if self.open_hi else "]")
+
+
+@dataclass(frozen=True)
+class Periodic:
+    """Angle-like quantity defined modulo ``period``."""
+
+    period: float = 2 * math.pi
+
+    def contains(self, x: float) -> bool:
+        return math.isfinite(x)
+
+    def wrap(self, x: float) -> float:
+        return x % self.period
+
+    def __str__(self) -> str:
+        return "any real (periodic, period %g)" % self.period
+
+
+Domain = Interval | Periodic
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    symbol: ca.SX
+    domain: Domain
+    description: str = ""
+
+
+# ----------------------------------------------------------------- structure
+@dataclass(frozen=True)
+class Rule:
+    """Choose ``mode`` if every guard expression is ``> 0``; no guard: always."""
+
+    mode: str
+    guards: tuple = ()
+
+
+@dataclass(frozen=True)
+class Transition:
+    """Leaving ``mode`` when ``event`` crosses zero in ``direction``."""
+
+    mode: str
+    event: str
+    direction: int
+    reset: str
+    rules: tuple  # of Rule
+
+
+@dataclass(frozen=True)
+class Triplet:
+    """A segment type (vector field, terminating event, reset), as in eq. 18."""
+
+    name: str
+    mode: str
+    event: str
+    reset: str
+
+
+@dataclass
+class HybridSystem:
+    """A piecewise-smooth system; see the module docstring for the contract."""
+
+    name: str
+    states: list = field(default_factory=list)
+    parameters: list = field(default_factory=list)
+    modes: dict = field(default_factory=dict)
+    events: dict = field(default_factory=dict)
+    resets: dict = field(default_factory=dict)
+    transitions: dict = field(default_factory=dict)  # (mode, event) -> Transition
+    initial_rules: tuple = ()
+    triplets: dict = field(default_factory=dict)
+    quadratures: dict = field(default_factory=dict)
+    orbit_types: dict = field(default_factory=dict)  # name -> cyclic mode tuple
+    wrap: tuple | None = None  # (event name, reset name) of the period wrap
+    _numeric: object = field(default=None, repr=False)
+
+    # ---- declarations
+    def state(self, name: str, domain: Domain | None = None, description: str = "") -> ca.SX:
+        return self._declare(self.states, name, domain, description)
+
+    def parameter(self, name: str, domain: Domain | None = None, description: str = "") -> ca.SX:
+        return self._declare(self.parameters, name, domain, description)
+
+    def _declare(self, table, name, domain, description):
+        if name in self.state_names + self.parameter_names:
+            raise ModelError(f"{self.name}: the name {name!r} is declared twice")
+        sym = ca.SX.sym(name)
+        table.append(Variable(name, sym, domain or Interval(), description))
+        self._numeric = None
+        return sym
+
+    def mode(self, name: str, rhs: Sequence) -> None:
+        rhs = ca.vertcat(*rhs) if isinstance(rhs, (list, tuple)) else ca.SX(rhs)
+        if rhs.numel() != len(self.states):
+            raise ModelError(f"{self.name}: mode {name!r} has {rhs.numel()} equations "
+                             f"for {len(self.states)} states")
+        self.modes[name] = rhs
+        self._numeric = None
+
+    def event(self, name: str, expr) -> None:
+        self.events[name] = ca.SX(expr)
+        self._numeric = None
+
+    def reset(self, name: str, expr: Sequence | None = None) -> None:
+        expr = self.y if expr is None else ca.vertcat(*expr)
+        if expr.numel() != len(self.states):
+            raise ModelError(f"{self.name}: reset {name!r} must give {len(self.states)} values")
+        self.resets[name] = expr
+        self._numeric = None
+
+    def transition(self, mode: str, event: str, direction: int, reset: str, to) -> None:
+        """``to`` is a mode name or a list of ``(mode, guard or [guards] or None)``."""
+        for kind, key, table in (("mode", mode, self.modes), ("event", event, self.events),
+                                 ("reset", reset, self.resets)):
+            if key not in table:
+                raise ModelError(f"{self.name}: transition uses unknown {kind} {key!r}")
+        if direction not in (-1, 1):
+            raise ModelError(f"{self.name}: transition direction must be +1 or -1")
+        self.transitions[(mode, event)] = Transition(mode, event, direction, reset,
+                                                     self._rules(to))
+        self._numeric = None
+
+    def initial(self, to) -> None:
+        """Rules choosing the mode at an arbitrary initial state."""
+        self.initial_rules = self._rules(to)
+        self._numeric = None
+
+    def _rules(self, to) -> tuple:
+        if isinstance(to, str):
+            to = [(to, None)]
+        rules = []
+        for target, guards in to:
+            if target not in self.modes:
+                raise ModelError(f"{self.name}: rule targets unknown mode {target!r}")
+            if guards is None:
+                guards = ()
+            elif not isinstance(guards, (list, tuple)):
+                guards = (guards,)
+            rules.append(Rule(target, tuple(ca.SX(g) for g in guards)))
+        return tuple(rules)
+
+    def triplet(self, name: str, mode: str, event: str, reset: str) -> None:
+        for kind, key, table in (("mode", mode, self.modes), ("event", event, self.events),
+                                 ("reset", reset, self.resets)):
+            if key not in table:
+                raise ModelError(f"{self.name}: triplet {name} uses unknown {kind} {key!r}")
+        self.triplets[name] = Triplet(name, mode, event, reset)
+
+    def quadrature(self, name: str, integrand) -> None:
+        """An integral carried along orbits, e.g. the displacement x = ∫ v dt."""
+        self.quadratures[name] = ca.SX(integrand)
+        self._numeric = None
+
+    def orbit_type(self, name: str, cyclic_modes: Iterable[str]) -> None:
+        self.orbit_types[name] = tuple(cyclic_modes)
+
+    def set_wrap(self, event: str, reset: str) -> None:
+        """Name the event and reset that wrap the periodic state (h_2π, g_2π)."""
+        self.wrap = (event, reset)
+
+    # ---- views
+    @property
+    def state_names(self) -> list:
+        return [v.name for v in self.states]
+
+    @property
+    def parameter_names(self) -> list:
+        return [v.name for v in self.parameters]
+
+    @property
+    def y(self) -> ca.SX:
+        return ca.vertcat(*[v.symbol for v in self.states])
+
+    @property
+    def p(self) -> ca.SX:
+        return ca.vertcat(*[v.symbol for v in self.parameters])
+
+    @property
+    def periodic_state(self) -> tuple[int, float] | None:
+        """(index, period) of the periodic state, or None."""
+        found = [(i, v.domain.period) for i, v in enumerate(self.states)
+                 if isinstance(v.domain, Periodic)]
+        if len(found) > 1:
+            raise ModelError(f"{self.name}: at most one periodic state is supported")
+        return found[0] if found else None
+
+    def triplet_for(self, mode: str, event: str, reset: str) -> Triplet | None:
+        for trip in self.triplets.values():
+            if (trip.mode, trip.event, trip.reset) == (mode, event, reset):
+                return trip
+        return None
+
+    # ---- parameters
+    def parameter_vector(self, values: dict) -> np.ndarray:
+        """Validate a ``{name: value}`` dict and return it in declaration order."""
+        unknown = sorted(set(values) - set(self.parameter_names))
+        if unknown:
+            raise ParameterError(f"unknown parameter {unknown[0]!r} for system {self.name}; "
+                                 f"expected {', '.join(self.parameter_names)}")
+        out = []
+        for var in self.parameters:
+            if var.name not in values:
+                raise ParameterError(f"missing parameter {var.name!r} (allowed: {var.domain})")
+            try:
+                x = float(values[var.name])
+            except (TypeError, ValueError):
+                raise ParameterError(f"parameter {var.name} = {values[var.name]!r} is not a number")
+            if not math.isfinite(x) or not var.domain.contains(x):
+                hint = f" ({var.description})" if var.description else ""
+                raise ParameterError(f"parameter {var.name} = {x:g} is outside its domain "
+                                     f"{var.domain}{hint}")
+            out.append(x)
+        return np.array(out)
+
+    # ---- numerics
+    def numeric(self) -> "NumericSystem":
+        if self._numeric is None:
+            self._numeric = NumericSystem(self)
+        return self._numeric
+
+
+class NumericSystem:
+    """Compiled CasADi functions of a :class:`HybridSystem`, called with numpy."""
+
+    def __init__(self, system: HybridSystem):
+        y, p = system.y, system.p
+        quad = ca.vertcat(*system.quadratures.values()) if system.quadratures else ca.SX(0, 1)
+        self.system = system
+        self.n = y.numel()
+        self.nq = quad.numel()
+        # rhs of the state augmented by the quadratures: one call per ODE step
+        self.rhs = {m: ca.Function(f"rhs_{m}", [y, p], [ca.vertcat(f, quad)])
+                    for m, f in system.modes.items()}
+        self.event = {e: ca.Function(f"ev_{e}", [y, p], [g]) for e, g in system.events.items()}
+        self.reset = {r: ca.Function(f"reset_{r}", [y, p], [g]) for r, g in system.resets.items()}
+        self._rules = {}
+
+    def exits(self, mode: str) -> list:
+        return [t for (m, _), t in self.system.transitions.items() if m == mode]
+
+    def choose(self, rules: tuple, y: np.ndarray, p: np.ndarray) -> str | None:
+        """First rule whose guards are all positive at (y, p)."""
+        for rule in rules:
+            if not rule.guards:
+                return rule.mode
+            key = id(rule)
+            fn = self._rules.get(key)
+            if fn is None:
+                fn = ca.Function("guard", [self.system.y, self.system.p], [ca.vertcat(*rule.guards)])
+                self._rules[key] = fn
+            if np.all(np.asarray(fn(y, p)).ravel() > 0):
+                return rule.mode
+        return None

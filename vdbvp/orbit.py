@@ -1,0 +1,121 @@
+"""Periodic orbits as sequences of segments, whichever method computed them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from .model import HybridSystem
+from .signature import classify, cyclic_modes
+
+
+@dataclass
+class Segment:
+    """One smooth piece of an orbit, run in ``mode`` from ``t_start`` to ``t_end``.
+
+    ``dense(t)`` returns the states followed by the running quadratures.
+    ``event``/``reset`` end the segment; the period wrap uses the system's
+    wrap event (h_2pi for the VDS).
+    """
+
+    mode: str
+    t_start: float
+    t_end: float
+    event: str
+    reset: str
+    dense: Callable = field(repr=False)
+    triplet: str | None = None
+
+    @property
+    def duration(self) -> float:
+        return self.t_end - self.t_start
+
+    def as_dict(self) -> dict:
+        return {"triplet": self.triplet, "mode": self.mode,
+                "t_start": self.t_start, "t_end": self.t_end}
+
+
+@dataclass
+class Orbit:
+    """A periodic orbit over one period [0, period], anchored at the section.
+
+    ``segments`` are in time order and cut at t = 0 and t = period, as the
+    paper anchors its signatures.
+    """
+
+    system: HybridSystem
+    params: dict
+    segments: list
+    period: float
+    method: str
+    info: dict = field(default_factory=dict)
+
+    @property
+    def signature(self) -> list:
+        return [s.triplet or f"({s.mode},{s.event},{s.reset})" for s in self.segments]
+
+    @property
+    def cyclic_modes(self) -> tuple:
+        return cyclic_modes([s.mode for s in self.segments])
+
+    @property
+    def orbit_type(self) -> str:
+        return classify(self.system, self.cyclic_modes)
+
+    @property
+    def switch_times(self) -> list:
+        """Times in (0, period) where the mode changes (physical events only)."""
+        return [s.t_end for s, nxt in zip(self.segments, self.segments[1:])]
+
+    def _quad_index(self, name: str | None) -> int:
+        names = list(self.system.quadratures)
+        if not names:
+            raise ValueError(f"system {self.system.name} declares no quadrature")
+        return len(self.system.states) + (names.index(name) if name else 0)
+
+    def mean(self, name: str | None = None) -> float:
+        """Mean over one period of a quadrature's integrand (default: the first)."""
+        k = self._quad_index(name)
+        total = sum(s.dense(s.t_end)[k] - s.dense(s.t_start)[k] for s in self.segments)
+        return float(total / self.period)
+
+    @property
+    def mean_velocity(self) -> float:
+        """Eq. 19 for the VDS: the mean of the first quadrature's integrand."""
+        return self.mean()
+
+    def sample(self, n: int = 400) -> tuple[np.ndarray, np.ndarray, list]:
+        """Times, states (rows) and mode names over one period, segment by segment."""
+        ts, ys, ms = [], [], []
+        for s in self.segments:
+            m = max(2, int(np.ceil(n * s.duration / self.period)))
+            for t in np.linspace(s.t_start, s.t_end, m):
+                ts.append(t)
+                ys.append(s.dense(t)[: len(self.system.states)])
+                ms.append(s.mode)
+        return np.array(ts), np.array(ys), ms
+
+    def displacement(self, t, name: str | None = None) -> np.ndarray:
+        """Quadrature (e.g. x) at times t >= 0 over any number of periods, x(0) = 0."""
+        k = self._quad_index(name)
+        t = np.atleast_1d(np.asarray(t, float))
+        offsets, start = [], 0.0
+        for s in self.segments:            # running integral at each segment start
+            offsets.append(start)
+            start += s.dense(s.t_end)[k] - s.dense(s.t_start)[k]
+        per_period = start
+        out = np.empty_like(t)
+        for i, ti in enumerate(t):
+            n, r = divmod(ti, self.period)
+            j = next((j for j, s in enumerate(self.segments) if r <= s.t_end), -1)
+            s = self.segments[j]
+            out[i] = n * per_period + offsets[j] + s.dense(r)[k] - s.dense(s.t_start)[k]
+        return out
+
+    def as_dict(self) -> dict:
+        return {"parameters": dict(self.params), "signature": self.signature,
+                "orbit_type": self.orbit_type,
+                "segments": [s.as_dict() for s in self.segments],
+                "mean_velocity": self.mean_velocity, "method": self.method}

@@ -1,0 +1,62 @@
+"""Figures of orbits (the paper's Figs. 2, 4 and 9)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .io import atomic_path  # noqa: E402
+
+MODE_COLORS = {"stick": "tab:green", "forward": "tab:red", "backward": "tab:blue"}
+
+
+def _color(mode: str, k: int) -> str:
+    return MODE_COLORS.get(mode, f"C{k % 10}")
+
+
+def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None) -> None:
+    """v(t) over one period, segments coloured by mode; x(t) over ``periods`` periods."""
+    nrows = 2 if periods else 1
+    fig, axes = plt.subplots(nrows, 1, figsize=(7, 3.2 * nrows), squeeze=False)
+    ax = axes[0, 0]
+    kv = 0  # velocity is the first state
+    seen = set()
+    for k, seg in enumerate(orbit.segments):
+        t = np.linspace(seg.t_start, seg.t_end, max(3, int(300 * seg.duration / orbit.period)))
+        v = np.array([seg.dense(ti)[kv] for ti in t])
+        label = None if seg.mode in seen else seg.mode
+        seen.add(seg.mode)
+        ax.plot(t, v, color=_color(seg.mode, k), lw=2, label=label)
+        mid = 0.5 * (seg.t_start + seg.t_end)
+        ax.annotate(seg.triplet or "?", (mid, seg.dense(mid)[kv]), textcoords="offset points",
+                    xytext=(0, 8), ha="center", fontsize=9)
+    for t_sw in orbit.switch_times:
+        ax.axvline(t_sw, color="0.8", lw=0.8, zorder=0)
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xlim(0, orbit.period)
+    ax.set_xticks(np.linspace(0, orbit.period, 5))
+    ax.set_xticklabels(["0", "π/2", "π", "3π/2", "2π"])
+    ax.set_xlabel("t")
+    ax.set_ylabel("v = dx/dt")
+    ax.legend(loc="best", fontsize=8)
+    p = orbit.params
+    head = title or ", ".join(f"{k} = {v:.4g}" for k, v in p.items())
+    ax.set_title(f"{head}\n{orbit.orbit_type}: {{{', '.join(orbit.signature)}}}, "
+                 f"v̄ = {orbit.mean_velocity:.6g}", fontsize=10)
+    if periods:
+        ax2 = axes[1, 0]
+        t = np.linspace(0, periods * orbit.period, 200 * periods)
+        ax2.plot(t, orbit.displacement(t), color="k", lw=1.5)
+        ax2.plot(t, orbit.mean_velocity * t, color="0.5", ls="--", lw=1, label="v̄ t")
+        ax2.set_xlabel("t")
+        ax2.set_ylabel("x")
+        ax2.set_xlim(0, t[-1])
+        ax2.legend(loc="best", fontsize=8)
+        ax2.set_title(f"progression over {periods} periods", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
