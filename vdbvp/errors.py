@@ -27,4 +27,11 @@ class SimulationError(VdbvpError, RuntimeError):
 
 
 class SolverError(VdbvpError, RuntimeError):
-    """A numerical solve did not converge; never returned as a result."""
+    """A numerical solve did not converge; never returned as a result.
+
+    ``result`` is a :class:`vdbvp.solvers.Result`, ``stats`` IPOPT's figures.
+    """
+
+    def __init__(self, message, result=None, stats=None):
+        super().__init__(message)
+        self.result, self.stats = result, stats or {}

@@ -16,8 +16,9 @@ Contract
 * A reset maps the state to a new state (``None`` is the identity).
 * Mode choice after an event (and at an initial point) is an ordered list of
   :class:`Rule`; the first rule whose guards are all ``> 0`` wins.
-* At most one state is periodic (the phase of a periodic forcing); crossing a
-  multiple of its period is the Poincare section of the system.
+* At most one state is periodic: the phase of a periodic forcing, which
+  advances at unit rate (it is time modulo the period). Crossing a multiple of
+  its period is the Poincare section of the system.
 """
 
 from __future__ import annotations
@@ -117,6 +118,7 @@ class HybridSystem:
     states: list = field(default_factory=list)
     parameters: list = field(default_factory=list)
     modes: dict = field(default_factory=dict)
+    inside: dict = field(default_factory=dict)  # mode -> {label: expr >= 0}
     events: dict = field(default_factory=dict)
     resets: dict = field(default_factory=dict)
     transitions: dict = field(default_factory=dict)  # (mode, event) -> Transition
@@ -142,12 +144,15 @@ class HybridSystem:
         self._numeric = None
         return sym
 
-    def mode(self, name: str, rhs: Sequence) -> None:
+    def mode(self, name: str, rhs: Sequence, inside: dict | None = None) -> None:
+        """A vector field. ``inside`` maps a label to an expression that is >= 0
+        wherever the mode is the true (Filippov) motion; it drives admissibility."""
         rhs = ca.vertcat(*rhs) if isinstance(rhs, (list, tuple)) else ca.SX(rhs)
         if rhs.numel() != len(self.states):
             raise ModelError(f"{self.name}: mode {name!r} has {rhs.numel()} equations "
                              f"for {len(self.states)} states")
         self.modes[name] = rhs
+        self.inside[name] = {k: ca.SX(v) for k, v in (inside or {}).items()}
         self._numeric = None
 
     def event(self, name: str, expr) -> None:
@@ -287,20 +292,37 @@ class NumericSystem:
         self.event = {e: ca.Function(f"ev_{e}", [y, p], [g]) for e, g in system.events.items()}
         self.reset = {r: ca.Function(f"reset_{r}", [y, p], [g]) for r, g in system.resets.items()}
         self._rules = {}
+        self.inside = {m: ca.Function(f"inside_{m}", [y, p], [ca.vertcat(*c.values())])
+                       for m, c in system.inside.items() if c}
+        self.quad = ca.Function("quad", [y, p], [quad])
+        self._rates = {}
+
+    def event_rate(self, event: str, mode: str) -> ca.Function:
+        """d/dt of an event function along a mode's vector field."""
+        key = (event, mode)
+        if key not in self._rates:
+            s = self.system
+            rate = ca.jtimes(s.events[event], s.y, s.modes[mode])
+            self._rates[key] = ca.Function(f"rate_{event}_{mode}", [s.y, s.p], [rate])
+        return self._rates[key]
 
     def exits(self, mode: str) -> list:
         return [t for (m, _), t in self.system.transitions.items() if m == mode]
 
-    def choose(self, rules: tuple, y: np.ndarray, p: np.ndarray) -> str | None:
-        """First rule whose guards are all positive at (y, p)."""
+    def guard_values(self, rule: Rule, y: np.ndarray, p: np.ndarray) -> np.ndarray:
+        fn = self._rules.get(id(rule))
+        if fn is None:
+            fn = ca.Function("guard", [self.system.y, self.system.p], [ca.vertcat(*rule.guards)])
+            self._rules[id(rule)] = fn
+        return np.asarray(fn(y, p)).ravel()
+
+    def choose(self, rules: tuple, y: np.ndarray, p: np.ndarray, tol: float = 1e-12) -> str | None:
+        """First rule whose guards are all positive at (y, p).
+
+        A guard within ``tol`` of zero counts as zero: events leave round-off
+        (v ~ 1e-17 after v = 0), which must not pick a slip mode.
+        """
         for rule in rules:
-            if not rule.guards:
-                return rule.mode
-            key = id(rule)
-            fn = self._rules.get(key)
-            if fn is None:
-                fn = ca.Function("guard", [self.system.y, self.system.p], [ca.vertcat(*rule.guards)])
-                self._rules[key] = fn
-            if np.all(np.asarray(fn(y, p)).ravel() > 0):
+            if not rule.guards or np.all(self.guard_values(rule, y, p) > tol):
                 return rule.mode
         return None

@@ -97,6 +97,17 @@ class Orbit:
                 ms.append(s.mode)
         return np.array(ts), np.array(ys), ms
 
+    def state_at(self, t: float) -> np.ndarray:
+        """States at any time t; the periodic state is returned unwrapped (= t)."""
+        n = len(self.system.states)
+        r = t % self.period
+        seg = next((s for s in self.segments if r <= s.t_end), self.segments[-1])
+        y = np.array(seg.dense(r)[:n], float)
+        per = self.system.periodic_state
+        if per is not None:
+            y[per[0]] += t - r
+        return y
+
     def displacement(self, t, name: str | None = None) -> np.ndarray:
         """Quadrature (e.g. x) at times t >= 0 over any number of periods, x(0) = 0."""
         k = self._quad_index(name)
@@ -119,3 +130,40 @@ class Orbit:
                 "orbit_type": self.orbit_type,
                 "segments": [s.as_dict() for s in self.segments],
                 "mean_velocity": self.mean_velocity, "method": self.method}
+
+
+def _shifted(seg: Segment, shift: float, k: int, t0: float, t1: float, triplet, event, reset):
+    """Piece [t0, t1] of ``seg`` moved by ``-shift`` in time (phase state too)."""
+    def dense(t, fn=seg.dense):
+        z = np.array(fn(t + shift), float)
+        z[k] -= shift
+        return z
+    return Segment(seg.mode, t0 - shift, t1 - shift, event, reset, dense, triplet)
+
+
+def anchor(system: HybridSystem, segs: list, period: float, k: int) -> list:
+    """Cut a cyclic chain of segments (continuous times over one period) at t = 0 mod period.
+
+    The piece that runs into the cut gets the system's wrap triplet (I5-I7 for
+    the VDS), as the paper anchors its signatures.
+    """
+    t_a = segs[0].t_start
+    c = np.ceil(t_a / period - 1e-12) * period
+    if abs(c - t_a) < 1e-11:            # already starts on the section
+        out = [_shifted(s, c, k, s.t_start, s.t_end, s.triplet, s.event, s.reset) for s in segs]
+        out[0].t_start, out[-1].t_end = 0.0, period
+        return out
+    j = next(j for j, s in enumerate(segs) if s.t_end > c)
+    cut = segs[j]
+    wrap_ev, wrap_rs = system.wrap or ("section", "section")
+    trip = system.triplet_for(cut.mode, wrap_ev, wrap_rs)
+    after = [_shifted(cut, c, k, c, cut.t_end, cut.triplet, cut.event, cut.reset)]
+    after += [_shifted(s, c, k, s.t_start, s.t_end, s.triplet, s.event, s.reset)
+              for s in segs[j + 1:]]
+    before = [_shifted(s, c - period, k, s.t_start, s.t_end, s.triplet, s.event, s.reset)
+              for s in segs[:j]]
+    before.append(_shifted(cut, c - period, k, cut.t_start, c, trip.name if trip else None,
+                           wrap_ev, wrap_rs))
+    out = after + before
+    out[0].t_start, out[-1].t_end = 0.0, period
+    return out

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import DOP853
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 
 from .errors import ModelError, SimulationError
 from .model import HybridSystem
@@ -29,7 +29,8 @@ from .orbit import Orbit, Segment
 class SimOptions:
     rtol: float = 1e-13
     atol: float = 1e-14
-    max_step: float = 0.1          # keeps double roots of events from hiding in a step
+    max_step: float = 0.1
+    substeps: int = 8              # event signs checked at this many points per step
     transient_periods: int = 3
     newton_tol: float = 1e-12
     newton_maxiter: int = 25
@@ -93,15 +94,32 @@ class Simulator:
             piece.add(solver.t, interp)
             z_new = solver.y
             hits = []
+            # the event's sign on a sub-grid of the step: a short excursion out of
+            # the mode (a brief stick exit, say) can start and end within one step
+            sub = np.linspace(t_old, solver.t, opt.substeps + 1)
+            zs = [z_old] + [np.asarray(interp(t)).ravel() for t in sub[1:-1]] + [z_new]
             for i, e in enumerate(evs):
-                tr = e[0]
-                val = g(e, z_new)
-                if not armed[i]:
-                    armed[i] = val * tr.direction < 0
-                    continue
-                if val * tr.direction >= 0:
+                d = e[0].direction
+                vals = np.array([g(e, z) for z in zs]) * d     # < 0 inside the mode
+                out = None
+                for q in range(1, len(vals)):
+                    if not armed[i]:
+                        armed[i] = vals[q] < 0
+                        continue
+                    if vals[q] >= 0:
+                        out = (sub[q - 1], sub[q])
+                        break
+                    if q + 1 < len(vals) and vals[q] >= vals[q - 1] and vals[q] >= vals[q + 1]:
+                        # a maximum towards the surface: does it touch or cross it?
+                        f = lambda t, e=e, d=d: -d * g(e, interp(t))  # noqa: E731
+                        r = minimize_scalar(f, bounds=(sub[q - 1], sub[q + 1]), method="bounded",
+                                            options={"xatol": 1e-13})
+                        if -r.fun >= 0:
+                            out = (sub[q - 1], float(r.x))
+                            break
+                if out is not None:
                     f = lambda t, e=e: g(e, interp(t))  # noqa: E731
-                    hits.append((self._root(f, t_old, solver.t), tr))
+                    hits.append((self._root(f, *out), e[0]))
             # section: the phase state reaching t_section (phase increases)
             if z_new[k] >= t_section:
                 f = lambda t: interp(t)[k] - t_section  # noqa: E731
@@ -176,8 +194,8 @@ class Simulator:
             return self.run_period(yy)[1][free]
 
         x = y[free]
+        G = P(x) - x
         for it in range(1, opt.newton_maxiter + 1):
-            G = P(x) - x
             if np.max(np.abs(G)) <= opt.newton_tol:
                 yy = y.copy()
                 yy[free] = x
@@ -189,7 +207,15 @@ class Simulator:
                 e = np.zeros(len(free))
                 e[j] = h
                 J[:, j] = (P(x + e) - P(x - e)) / (2 * h)
-            x = x - np.linalg.solve(J - np.eye(len(free)), G)
+            dx = np.linalg.solve(J - np.eye(len(free)), G)
+            # backtrack: P is only piecewise smooth, a full step can leave the
+            # branch of mode sequences the fixed point lies on
+            for _ in range(30):
+                G_new = P(x - dx) - (x - dx)
+                if np.max(np.abs(G_new)) < np.max(np.abs(G)):
+                    break
+                dx = 0.5 * dx
+            x, G = x - dx, G_new
         raise SimulationError(f"no period-one orbit found at {self.params}: Newton on the period "
                               f"map did not converge (|P(x)-x| = {np.max(np.abs(G)):.3g})")
 

@@ -27,9 +27,11 @@ def make_vds() -> HybridSystem:
     phi = s.parameter("phi", Periodic(TWO_PI), "phase shift of the vertical forcing")
 
     friction = eps * (1 + alpha * sin(t + phi))          # eps * f_n
-    s.mode("stick", [0, 1])                               # eq. 14
-    s.mode("forward", [sin(t) - friction, 1])             # eq. 15
-    s.mode("backward", [sin(t) + friction, 1])            # eq. 16
+    h_f, h_b = sin(t) - friction, sin(t) + friction
+    s.mode("stick", [0, 1],                               # eq. 14
+           inside={"h_f<=0 (no forward slip)": -h_f, "h_b>=0 (no backward slip)": h_b})
+    s.mode("forward", [sin(t) - friction, 1], inside={"v>0": v})    # eq. 15
+    s.mode("backward", [sin(t) + friction, 1], inside={"v<0": -v})  # eq. 16
 
     s.event("h_f", sin(t) - friction)                     # stick -> forward slip
     s.event("h_b", sin(t) + friction)                     # stick -> backward slip
@@ -39,7 +41,6 @@ def make_vds() -> HybridSystem:
     s.reset("g_2pi", [v, t - TWO_PI])                     # eq. 17
     s.set_wrap("h_2pi", "g_2pi")
 
-    h_f, h_b = sin(t) - friction, sin(t) + friction
     s.transition("stick", "h_f", +1, "g_id", "forward")
     s.transition("stick", "h_b", -1, "g_id", "backward")
     # A slip ending at v = 0 crosses straight into the opposite slip when the

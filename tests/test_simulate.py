@@ -1,0 +1,333 @@
+"""The event-driven simulator (vdbvp.simulate) against the closed-form oracle.
+
+The oracle (tests/oracle.py) solves every phase of the VDS in closed form and
+shares no code with the package, so it is the reference here:
+
+* random parameter points, a quota per orbit type E1..E6: modes, switching
+  times, mean velocity and displacement over several periods;
+* the signatures of the paper's points (Fig. 2 and Fig. 4), including the
+  misprint of Fig. 4(e) (see docs/paper-discrepancies.md);
+* the mirror symmetry (eps, alpha, phi) -> (eps, alpha, phi + pi),
+  v(t) -> -v(t - pi), which swaps forward and backward slip;
+* the tangential start of a slip leaving stick (v = 0 and dv/dt = 0);
+* two points found by wider sweeps where the simulator is wrong (a stick exit
+  shorter than max_step is missed; Newton runs away at small eps).
+
+Simulated orbits are cached per parameter point, so each orbit is computed
+once however many tests look at it.
+"""
+import functools
+import math
+
+import numpy as np
+import pytest
+
+import oracle
+from conftest import ALPHA, PAPER_POINTS
+from vdbvp.errors import SignatureError
+from vdbvp.signature import check_signature
+from vdbvp.simulate import periodic_orbit
+from vdbvp.systems import VDS
+
+TWO_PI = 2 * math.pi
+TYPES = ("E1", "E2", "E3", "E4", "E5", "E6")
+PER_TYPE = 12
+SEED = 20180827            # the paper's publication date
+# eps ranges that make each type likely (E1-E3 need strong friction, E6 weak)
+EPS_RANGE = {"E1": (0.6, 0.98), "E2": (0.6, 0.98), "E3": (0.6, 0.98),
+             "E4": (0.3, 0.9), "E5": (0.3, 0.9), "E6": (0.02, 0.45)}
+TOL_TIME, TOL_MEAN, TOL_X, TOL_V0 = 1e-10, 1e-10, 1e-9, 1e-10
+
+MIRROR_MODE = {"stick": "stick", "forward": "backward", "backward": "forward"}
+MIRROR_TRIPLET = {"I1": "I2", "I2": "I1", "I3": "I4", "I4": "I3",
+                  "I5": "I5", "I6": "I7", "I7": "I6"}
+MIRROR_TYPE = {"E1": "E2", "E2": "E1", "E3": "E3", "E4": "E5", "E5": "E4", "E6": "E6"}
+WRAP_TRIPLET = {"stick": "I5", "forward": "I6", "backward": "I7"}
+
+
+# --------------------------------------------------------------------------
+# the sample: drawn with a fixed seed, classified by the oracle
+# --------------------------------------------------------------------------
+def _draw_sample():
+    """PER_TYPE points of each orbit type, as (eps, alpha, phi, oracle orbit).
+
+    Each draw targets a type still short of its quota (through its eps range);
+    the point is kept for whatever type the oracle finds, if that type still
+    needs points. Points are not filtered otherwise.
+    """
+    rng = np.random.default_rng(SEED)
+    sample = {t: [] for t in TYPES}
+    for k in range(5000):
+        short = [t for t in TYPES if len(sample[t]) < PER_TYPE]
+        if not short:
+            return sample
+        lo, hi = EPS_RANGE[short[k % len(short)]]
+        eps, alpha, phi = (float(rng.uniform(lo, hi)), float(rng.uniform(0, 1)),
+                           float(rng.uniform(0, TWO_PI)))
+        ref = oracle.periodic_orbit(eps, alpha, phi)
+        if ref["orbit_type"] in short:
+            sample[ref["orbit_type"]].append((eps, alpha, phi, ref))
+    raise RuntimeError(f"sample quota not met: { {t: len(s) for t, s in sample.items()} }")
+
+
+SAMPLE = _draw_sample()
+
+
+@functools.lru_cache(maxsize=None)
+def sim(eps, alpha, phi):
+    return periodic_orbit(VDS, {"eps": eps, "alpha": alpha, "phi": phi})
+
+
+@functools.lru_cache(maxsize=None)
+def ref(eps, alpha, phi):
+    return oracle.periodic_orbit(eps, alpha, phi)
+
+
+def oracle_x(r, t, eps, alpha, phi):
+    """Displacement x(t), x(0) = 0, for t >= 0, from the oracle's closed forms."""
+    segs = r["segments"]
+    v_start = [r["v0"]] + [0.0] * (len(segs) - 1)   # interior boundaries are at v = 0
+    pieces = [(m, v, a, b) for (m, a, b), v in zip(segs, v_start)]
+    per_period = sum(float(oracle.displacement(m, v, a, b, eps, alpha, phi))
+                     for m, v, a, b in pieces)
+    n, rem = divmod(float(t), TWO_PI)
+    x = n * per_period
+    for m, v, a, b in pieces:
+        x += float(oracle.displacement(m, v, a, min(rem, b), eps, alpha, phi))
+        if rem <= b:
+            return x
+    return x
+
+
+def compare(eps, alpha, phi, r):
+    """Differences simulator - oracle at one point; a list of problems if any."""
+    orb = sim(eps, alpha, phi)
+    where = f"(eps, alpha, phi) = ({eps!r}, {alpha!r}, {phi!r})"
+    modes, ref_modes = [s.mode for s in orb.segments], [m for m, _, _ in r["segments"]]
+    if modes != ref_modes:
+        return None, [f"{where}: modes {modes} (signature {orb.signature}), oracle {ref_modes} "
+                      f"at {[(m, round(a, 6), round(b, 6)) for m, a, b in r['segments']]}"]
+    problems = []
+    err = {"time": max([abs(a - b) for a, b in zip(orb.switch_times, r["switch_times"])],
+                       default=0.0),
+           "mean": abs(orb.mean_velocity - r["mean_velocity"])}
+    ts = np.array([0.37, 1.9, 4.4, TWO_PI + 1.1, TWO_PI + 5.0, 2 * TWO_PI + 0.2,
+                   2 * TWO_PI + 3.3, 3 * TWO_PI - 0.01]
+                  + [TWO_PI + s for s in r["switch_times"]])
+    got = orb.displacement(ts)
+    want = [oracle_x(r, t, eps, alpha, phi) for t in ts]
+    err["x"] = float(np.max(np.abs(got - want)))
+    if orb.orbit_type != r["orbit_type"]:
+        problems.append(f"{where}: type {orb.orbit_type}, oracle {r['orbit_type']}")
+    if err["time"] > TOL_TIME:
+        problems.append(f"{where}: switch times {orb.switch_times}, oracle {r['switch_times']}")
+    if err["mean"] > TOL_MEAN:
+        problems.append(f"{where}: mean velocity {orb.mean_velocity!r}, "
+                        f"oracle {r['mean_velocity']!r}")
+    if err["x"] > TOL_X:
+        problems.append(f"{where}: displacement at {ts.tolist()}: {got.tolist()}, oracle {want}")
+    return err, problems
+
+
+# --------------------------------------------------------------------------
+# random points against the oracle
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("orbit_type", TYPES)
+def test_matches_oracle(orbit_type):
+    """Modes, switch times (1e-10), mean velocity (1e-10), x(t) over 3 periods (1e-9)."""
+    assert len(SAMPLE[orbit_type]) == PER_TYPE
+    problems, worst = [], {"time": 0.0, "mean": 0.0, "x": 0.0}
+    for eps, alpha, phi, r in SAMPLE[orbit_type]:
+        err, probs = compare(eps, alpha, phi, r)
+        problems += probs
+        if err:
+            worst = {k: max(worst[k], err[k]) for k in worst}
+    assert not problems, (f"{len(problems)} problem(s) in {orbit_type} (max errors of the "
+                          f"others {worst}):\n" + "\n".join(problems))
+
+
+def test_no_zero_length_segments():
+    """No orbit of the sample (nor of the paper's points) has an empty segment.
+
+    A slip leaving stick starts on its own end event (v = 0); if the simulator
+    accepted that as the end it would emit a zero-length slip.
+    """
+    points = [p[:3] for pts in SAMPLE.values() for p in pts]
+    points += [(eps, ALPHA, phi) for eps, phi in PAPER_POINTS.values()]
+    bad = [(p, s.mode, s.t_start, s.t_end) for p in points for s in sim(*p).segments
+           if not s.duration > 1e-9]
+    assert not bad, f"zero-length segments: {bad}"
+
+
+def test_stick_free_velocity_at_zero():
+    """E6 (no stick, found by Newton on the period map): v(0) = oracle v0 and v(2pi) = v(0)."""
+    points = [p[:3] for p in SAMPLE["E6"]] + [(PAPER_POINTS["fig4f"][0], ALPHA,
+                                               PAPER_POINTS["fig4f"][1])]
+    for p in points:
+        orb, r = sim(*p), ref(*p)
+        assert orb.orbit_type == "E6"
+        v_start = orb.segments[0].dense(0.0)[0]
+        v_end = orb.segments[-1].dense(TWO_PI)[0]
+        assert v_start == pytest.approx(r["v0"], abs=TOL_V0), p
+        assert v_end == pytest.approx(r["v0"], abs=TOL_V0), p
+
+
+def test_missed_short_stick_exit():
+    """A stick phase whose h_b dips below 0 for less than the simulator's max_step.
+
+    Found by a wider random sweep (seed 7). At this E3 point h_b < 0 only on
+    about [4.7404, 4.8208] (width 0.08, depth -7.4e-4), which is shorter than
+    SimOptions.max_step = 0.1: the oracle (and the eq. 12 dynamics) have a
+    short backward slip 4.7404..4.8611, the simulator stays in stick because it
+    only compares the sign of h_b at its step ends.
+    """
+    eps, alpha, phi = 0.9192641505201881, 0.11240574149257898, 3.7936555006541397
+    r = ref(eps, alpha, phi)
+    assert r["orbit_type"] == "E3"
+    t = np.linspace(4.6, 4.9, 3001)        # independent of both: h_b really goes negative
+    assert oracle.h_b(t, eps, alpha, phi).min() < -7e-4
+    err, problems = compare(eps, alpha, phi, r)
+    assert not problems, "\n".join(problems)
+
+
+def test_stick_free_newton_small_eps():
+    """An E6 point at small eps where Newton on the period map runs away.
+
+    Found by a wider random sweep (seed 11). P(v) - v is monotone here with a
+    single root v0 = -1.60033807720 (oracle), but after the 3 transient periods
+    (v = -0.519) the undamped Newton step lands at v = -2.22, where the whole
+    period is one backward slip, P' = 1 and the next step goes to ~1e8.
+    """
+    eps, alpha, phi = 0.023583479094089393, 0.8536464191577503, 4.505402538258825
+    r = ref(eps, alpha, phi)
+    assert r["orbit_type"] == "E6"
+    try:
+        orb = sim(eps, alpha, phi)
+    except Exception as exc:       # noqa: BLE001 - report what the simulator says
+        pytest.fail(f"expected the E6 orbit with v(0) = {r['v0']!r} (oracle), "
+                    f"got {type(exc).__name__}: {exc}")
+    assert orb.segments[0].dense(0.0)[0] == pytest.approx(r["v0"], abs=TOL_V0)
+    err, problems = compare(eps, alpha, phi, r)
+    assert not problems, "\n".join(problems)
+
+
+# --------------------------------------------------------------------------
+# the paper's points
+# --------------------------------------------------------------------------
+PAPER_SIGNATURES = {
+    "fig2": ["I1", "I3", "I4", "I5"],
+    "fig4a": ["I1", "I3", "I5"],
+    "fig4b": ["I4", "I2", "I7"],
+    "fig4c": ["I1", "I3", "I2", "I4", "I5"],
+    "fig4d": ["I1", "I3", "I4", "I5"],
+    "fig4e": ["I4", "I3", "I2", "I7"],      # printed {I4, I3, I1, I7}: see below
+    "fig4f": ["I4", "I3", "I7"],
+}
+PAPER_TYPES = {"fig2": "E4", "fig4a": "E1", "fig4b": "E2", "fig4c": "E3", "fig4d": "E4",
+               "fig4e": "E5", "fig4f": "E6"}
+
+
+@pytest.mark.parametrize("name", list(PAPER_SIGNATURES))
+def test_paper_signature(name):
+    eps, phi = PAPER_POINTS[name]
+    orb = sim(eps, ALPHA, phi)
+    assert orb.signature == PAPER_SIGNATURES[name]
+    assert orb.orbit_type == PAPER_TYPES[name]
+    check_signature(VDS, orb.signature)
+    err, problems = compare(eps, ALPHA, phi, ref(eps, ALPHA, phi))
+    assert not problems, "\n".join(problems)
+
+
+def test_fig4e_printed_signature_is_impossible():
+    """Fig. 4(e) (eps = 0.6, alpha = 0.456, phi = 5pi/3, E5) is printed {I4, I3, I1, I7}.
+
+    By eq. 18, I1 = (f_s, h_f, g_id) is a stick ended by h_f = 0, "transition
+    to forward slip", so the next segment is a forward slip; I7 = (f_b, h_2pi,
+    g_2pi) is a backward slip. I1 -> I7 cannot happen. The stick of this orbit
+    ends where h_b = sin t + eps f_n = 0, i.e. with I2, and the system does
+    {I4, I3, I2, I7}: backward slip, direct reversal into forward slip, stick,
+    backward slip to the end of the period. That is checked here on the oracle
+    alone (no package code), then on the simulator, and the printed signature
+    is rejected by check_signature with the broken link named.
+    """
+    eps, phi = PAPER_POINTS["fig4e"]
+    r = ref(eps, ALPHA, phi)
+    assert r["orbit_type"] == "E5"
+    assert [m for m, _, _ in r["segments"]] == ["backward", "forward", "stick", "backward"]
+    (_, _, t_rev), _, (_, t_stick, t_exit), _ = r["segments"]
+    # backward -> forward at v = 0 is a direct reversal: h_f > 0 there (eq. 12, third case)
+    assert oracle.h_f(t_rev, eps, ALPHA, phi) > 0.1
+    # the stick ends on h_b = 0 (down-crossing, towards backward slip), far from h_f = 0
+    assert abs(oracle.h_b(t_exit, eps, ALPHA, phi)) < 1e-12
+    assert oracle.h_b(t_exit + 1e-3, eps, ALPHA, phi) < 0
+    assert oracle.h_f(t_exit, eps, ALPHA, phi) < -1.0
+    assert oracle.h_f(np.linspace(t_stick, t_exit, 2001), eps, ALPHA, phi).max() < -0.5
+
+    orb = sim(eps, ALPHA, phi)
+    assert orb.signature == ["I4", "I3", "I2", "I7"]
+    with pytest.raises(SignatureError, match=r"after segment 3: I1 .*h_f.*forward.*I7.*backward"):
+        check_signature(VDS, ["I4", "I3", "I1", "I7"])
+
+
+def test_tangential_start_fig2():
+    """Fig. 2: the forward slip leaves stick at h_f = 0, i.e. v = 0 with dv/dt = 0.
+
+    The slip starts on its own end event (v = 0), tangentially; it must run
+    (about 3.2 time units), not end at once.
+    """
+    eps, phi = PAPER_POINTS["fig2"]
+    orb = sim(eps, ALPHA, phi)
+    fwd = next(s for s in orb.segments if s.mode == "forward")
+    t0 = fwd.t_start
+    assert fwd.dense(t0)[0] == pytest.approx(0.0, abs=1e-14)
+    assert oracle.h_f(t0, eps, ALPHA, phi) == pytest.approx(0.0, abs=1e-12)   # dv/dt = 0
+    assert fwd.duration > 1
+    assert fwd.dense(t0 + 1e-2)[0] > 0
+    r_fwd = next(q for q in ref(eps, ALPHA, phi)["segments"] if q[0] == "forward")
+    assert fwd.t_end == pytest.approx(r_fwd[2], abs=TOL_TIME)
+
+
+# --------------------------------------------------------------------------
+# mirror symmetry phi -> phi + pi
+# --------------------------------------------------------------------------
+def mirrored_signature(orb):
+    """Signature of the mirror orbit w(t) = -v(t - pi), read off on [0, 2pi].
+
+    Physical events keep their order in time, shifted by pi (mod 2pi), with
+    forward and backward swapped; the period now ends at old time pi (mod 2pi),
+    in the mirror of the mode running there.
+    """
+    body = orb.segments[:-1]
+    assert all(s.t_end < TWO_PI and s.triplet not in ("I5", "I6", "I7") for s in body)
+    events = sorted(((s.t_end + math.pi) % TWO_PI, MIRROR_TRIPLET[s.triplet]) for s in body)
+    at_pi = next(s for s in orb.segments if s.t_start <= math.pi < s.t_end)
+    return ([name for _, name in events] + [WRAP_TRIPLET[MIRROR_MODE[at_pi.mode]]],
+            [t for t, _ in events])
+
+
+def _mirror_points():
+    pts = [p[:3] for t in ("E1", "E2", "E3", "E4", "E5") for p in SAMPLE[t][:2]]
+    return pts + [SAMPLE["E6"][0][:3]]
+
+
+@pytest.mark.parametrize("point", _mirror_points(), ids=lambda p: "eps=%.3f,alpha=%.3f,phi=%.3f" % p)
+def test_mirror_symmetry(point):
+    eps, alpha, phi = point
+    orb, mir = sim(eps, alpha, phi), sim(eps, alpha, (phi + math.pi) % TWO_PI)
+    assert mir.mean_velocity == pytest.approx(-orb.mean_velocity, abs=1e-12)
+    assert mir.orbit_type == MIRROR_TYPE[orb.orbit_type]
+    signature, times = mirrored_signature(orb)
+    assert mir.signature == signature
+    np.testing.assert_allclose(mir.switch_times, times, rtol=0, atol=TOL_TIME)
+
+
+def test_mirror_of_fig4d_is_fig4e():
+    """E5 at phi = 5pi/3 is E4 at 2pi/3 = 5pi/3 - pi seen in the mirror."""
+    eps, phi = PAPER_POINTS["fig4d"]
+    assert PAPER_POINTS["fig4e"] == pytest.approx((eps, phi + math.pi))
+    signature, times = mirrored_signature(sim(eps, ALPHA, phi))
+    assert signature == ["I4", "I3", "I2", "I7"]
+    eps_e, phi_e = PAPER_POINTS["fig4e"]
+    mir = sim(eps_e, ALPHA, phi_e)
+    assert mir.signature == signature
+    np.testing.assert_allclose(mir.switch_times, times, rtol=0, atol=TOL_TIME)

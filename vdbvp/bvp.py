@@ -1,0 +1,392 @@
+"""A signature as one multi-segment collocation BVP, solved by IPOPT.
+
+The model (:class:`SignatureProblem`: system, signature, boundary conditions
+and extra conditions) is separate from the discretisation settings
+(:class:`~vdbvp.collocation.Collocation`); :func:`discretize` joins them into a
+:class:`DiscreteBVP` with an inspectable layout of unknowns and equations.
+
+Boundary conditions, for segments i = 1..M with durations T_i:
+  * event_i(y_i(1)) = 0                      (each segment ends on its event)
+  * y_{i+1}(0) = reset_i(y_i(1))             (links, and i = M closes the cycle)
+The closing link also shifts the periodic state by one period, less one
+period per wrap triplet (I5-I7): an *anchored* signature (one wrap, as in the
+paper) closes through g_2pi; a *cyclic* one (no wrap) through the shift, so
+its durations sum to the period and t = 0 falls wherever it falls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from .collocation import Collocation, SegmentMesh
+from .errors import ParameterError, SignatureError
+from .model import HybridSystem
+from .orbit import Orbit, Segment, anchor
+from .signature import check_signature
+from .solvers import solve_square
+
+
+class SignatureProblem:
+    """The BVP model of one signature: segments, links, closure (no discretisation)."""
+
+    def __init__(self, system: HybridSystem, signature: list):
+        self.system = system
+        self.signature = list(signature)
+        self.triplets = check_signature(system, self.signature, cyclic=True)
+        wraps = [t.name for t in self.triplets if system.wrap and (t.event, t.reset) == system.wrap]
+        if len(wraps) > 1:
+            raise SignatureError(f"signature {self.signature} wraps the period {len(wraps)} times "
+                                 f"({', '.join(wraps)}); only period-one orbits are supported")
+        self.n_wraps = len(wraps)
+        self.formulation = "anchored" if wraps else "cyclic"
+        if system.periodic_state is None:
+            raise SignatureError(f"{system.name} has no periodic state to close the orbit on")
+
+    def __repr__(self):
+        return f"SignatureProblem({self.system.name}, {self.signature}, {self.formulation})"
+
+
+def discretize(problem: SignatureProblem, settings: Collocation = Collocation(),
+               meshes: list | None = None) -> "DiscreteBVP":
+    """Join a model and discretisation settings (uniform meshes unless given)."""
+    n = len(problem.system.states)
+    if meshes is None:
+        meshes = [SegmentMesh.uniform(n, settings.ntst, settings.ncol) for _ in problem.triplets]
+    return DiscreteBVP(problem, settings, meshes)
+
+
+@dataclass
+class _Block:
+    name: str
+    start: int
+    stop: int
+
+
+class DiscreteBVP:
+    """Unknowns w = [seg 1 values, T_1, seg 2 values, T_2, ...]; equations F(w, p) = 0."""
+
+    def __init__(self, problem: SignatureProblem, settings: Collocation, meshes: list):
+        self.problem, self.settings, self.meshes = problem, settings, meshes
+        sysm = problem.system
+        self.system = sysm
+        num = sysm.numeric()
+        self.k_phase, self.period = sysm.periodic_state
+        n = len(sysm.states)
+        self.unknowns, self.equations = [], []
+        offs, pos = [], 0
+        for i, (trip, m) in enumerate(zip(problem.triplets, meshes)):
+            self.unknowns.append(_Block(f"seg{i + 1} {trip.name} ({trip.mode}) states", pos,
+                                        pos + m.nvar))
+            self.unknowns.append(_Block(f"seg{i + 1} {trip.name} duration T", pos + m.nvar,
+                                        pos + m.nvar + 1))
+            offs.append(pos)
+            pos += m.nvar + 1
+        self.offsets, self.nw = offs, pos
+        w, p = ca.SX.sym("w", pos), sysm.p
+        self.w_sym, self.p_sym = w, p
+        f = {m: ca.Function(f"f_{m}", [sysm.y, p], [rhs]) for m, rhs in sysm.modes.items()}
+        ev = {e: ca.Function(f"h_{e}", [sysm.y, p], [g]) for e, g in sysm.events.items()}
+        rs = {r: ca.Function(f"g_{r}", [sysm.y, p], [g]) for r, g in sysm.resets.items()}
+        parts = []
+        segs = [self.segment_unknowns(w, i) for i in range(len(meshes))]
+        for i, (trip, m) in enumerate(zip(problem.triplets, meshes)):
+            ws, T = segs[i]
+            parts.append((f"seg{i + 1} {trip.name} collocation",
+                          ca.vertcat(*m.residuals(ws, T, p, f[trip.mode]))))
+        shift = np.zeros(n)
+        shift[self.k_phase] = self.period * (1 - problem.n_wraps)
+        M = len(meshes)
+        for i, (trip, m) in enumerate(zip(problem.triplets, meshes)):
+            ws, _ = segs[i]
+            y_end = m.end(ws)
+            parts.append((f"seg{i + 1} {trip.name} ends on {trip.event} = 0", ev[trip.event](y_end, p)))
+            j = (i + 1) % M
+            nxt = problem.triplets[j]
+            y_next = meshes[j].start(segs[j][0])
+            closing = j == 0
+            rhs = rs[trip.reset](y_end, p) - (shift if closing else 0)
+            parts.append((f"link seg{i + 1}->seg{j + 1}: y(0) of {nxt.name} = {trip.reset}(y(1) of "
+                          f"{trip.name})" + (" - period shift" if closing and shift.any() else ""),
+                          y_next - rhs))
+        pos = 0
+        for name, expr in parts:
+            self.equations.append(_Block(name, pos, pos + expr.numel()))
+            pos += expr.numel()
+        self.F_expr = ca.vertcat(*[e for _, e in parts])
+        self.F = ca.Function("F", [w, p], [self.F_expr])
+        self.J = ca.Function("J", [w, p], [ca.jacobian(self.F_expr, w)])
+        self._quad = {name: ca.Function(f"q_{name}", [sysm.y, p], [q])
+                      for name, q in sysm.quadratures.items()}
+        self._num = num
+        self._solver = None
+
+    # ---- layout
+    def segment_unknowns(self, w, i: int):
+        o = self.offsets[i]
+        nv = self.meshes[i].nvar
+        return w[o: o + nv], w[o + nv]
+
+    def describe(self) -> str:
+        """Table of unknown and equation blocks with their index ranges."""
+        lines = [f"{self.problem!r}: {self.nw} unknowns, {self.F_expr.numel()} equations, "
+                 f"jacobian nonzeros {self.jacobian_nnz()}",
+                 f"parameters p = ({', '.join(self.system.parameter_names)}) are fixed",
+                 "unknowns:"]
+        lines += [f"  [{b.start:5d}:{b.stop:5d}] {b.name}" for b in self.unknowns]
+        lines.append("equations:")
+        lines += [f"  [{b.start:5d}:{b.stop:5d}] {b.name}" for b in self.equations]
+        return "\n".join(lines)
+
+    def jacobian_nnz(self) -> int:
+        return ca.jacobian(self.F_expr, self.w_sym).nnz()
+
+    def equation_name(self, index: int) -> str:
+        return next(b.name for b in self.equations if b.start <= index < b.stop)
+
+    # ---- initial guesses
+    def guess_from_orbit(self, orbit: Orbit) -> np.ndarray:
+        """Unknowns sampled from an orbit of the same signature (any method)."""
+        pieces = orbit_pieces(orbit, self.problem)
+        w = np.zeros(self.nw)
+        for i, (m, (t0, t1)) in enumerate(zip(self.meshes, pieces)):
+            o = self.offsets[i]
+            w[o: o + m.nvar] = m.pack(lambda tau: orbit.state_at(t0 + tau * (t1 - t0)))
+            w[o + m.nvar] = t1 - t0
+        return w
+
+    def durations(self, w: np.ndarray) -> np.ndarray:
+        return np.array([w[o + m.nvar] for o, m in zip(self.offsets, self.meshes)])
+
+    # ---- solve
+    def solve(self, params, guess, *, residual_tol: float = 1e-10) -> "BVPSolution":
+        """Solve F(w, p) = 0 with IPOPT from ``guess`` (Orbit, BVPSolution or array)."""
+        p = self.parameter_values(params)
+        w0 = self._guess_vector(guess)
+        bad = [i for i, T in enumerate(self.durations(w0)) if not T > 0]
+        if bad:
+            i = bad[0]
+            raise SignatureError(f"segment {i + 1} ({self.problem.signature[i]}): duration guess "
+                                 f"{self.durations(w0)[i]:.3g} must be > 0; start from an orbit "
+                                 "of this signature")
+        if self._solver is None:
+            self._solver = _ipopt(self.w_sym, self.p_sym, self.F_expr)
+        w, stats = solve_square(self._solver, self.F, w0, p, residual_tol, self.equation_name,
+                                what=f"signature {{{', '.join(self.problem.signature)}}} at "
+                                     f"{self.param_dict(p)}", J=self.J)
+        return BVPSolution(self, w, p, stats)
+
+    def parameter_values(self, params) -> np.ndarray:
+        names = self.system.parameter_names
+        if isinstance(params, dict):
+            return self.system.parameter_vector(params)
+        arr = np.atleast_1d(np.asarray(params, float))
+        if arr.size != len(names):
+            raise ParameterError(f"expected {len(names)} parameters ({', '.join(names)}), "
+                                 f"got {arr.size}")
+        return self.system.parameter_vector(dict(zip(names, arr)))
+
+    def param_dict(self, p) -> dict:
+        return {k: float(v) for k, v in zip(self.system.parameter_names, p)}
+
+    def _guess_vector(self, guess) -> np.ndarray:
+        if isinstance(guess, Orbit):
+            return self.guess_from_orbit(guess)
+        if isinstance(guess, BVPSolution):
+            return guess.resampled(self)
+        w0 = np.asarray(guess, float).ravel()
+        if w0.size != self.nw:
+            raise SignatureError(f"initial guess has {w0.size} values, the BVP has {self.nw}")
+        return w0
+
+
+def _ipopt(w, p, F):
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 100,
+            "ipopt.hessian_constant": "no", "expand": True}
+    return ca.nlpsol("bvp", "ipopt", {"x": w, "p": p, "f": 0, "g": F}, opts)
+
+
+@dataclass
+class BVPSolution:
+    """A converged solution: unknowns ``w`` at parameters ``p``."""
+
+    bvp: DiscreteBVP
+    w: np.ndarray
+    p: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def params(self) -> dict:
+        return self.bvp.param_dict(self.p)
+
+    @property
+    def durations(self) -> np.ndarray:
+        return self.bvp.durations(self.w)
+
+    def segment_states(self, i: int):
+        """(tau nodes, states) of segment i."""
+        ws, _ = self.bvp.segment_unknowns(self.w, i)
+        return self.bvp.meshes[i].node_values(np.asarray(ws))
+
+    def resampled(self, other: DiscreteBVP) -> np.ndarray:
+        """This solution's unknowns interpolated onto another discretisation."""
+        if other.problem.signature != self.bvp.problem.signature:
+            raise SignatureError(f"cannot start {other.problem.signature} from a solution of "
+                                 f"{self.bvp.problem.signature}")
+        w = np.zeros(other.nw)
+        for i, (m_new, o) in enumerate(zip(other.meshes, other.offsets)):
+            ws, T = self.bvp.segment_unknowns(self.w, i)
+            w[o: o + m_new.nvar] = self.bvp.meshes[i].resample(np.asarray(ws), m_new)
+            w[o + m_new.nvar] = T
+        return w
+
+    def integral(self, name: str | None = None) -> float:
+        """Integral of a quadrature's integrand over the whole orbit (Gauss rule)."""
+        q = self.bvp._quad[name or next(iter(self.bvp._quad))]
+        tot = 0.0
+        for i, m in enumerate(self.bvp.meshes):
+            ws, T = self.bvp.segment_unknowns(self.w, i)
+            tot += float(m.integral(np.asarray(ws), T, self.p, q))
+        return tot
+
+    def to_orbit(self) -> Orbit:
+        """The same Orbit object the simulator returns, anchored at t = 0."""
+        bvp, sysm = self.bvp, self.bvp.system
+        k = bvp.k_phase
+        qnames = list(sysm.quadratures)
+        segs, t = [], None
+        for i, (trip, m) in enumerate(zip(bvp.problem.triplets, bvp.meshes)):
+            ws, T = bvp.segment_unknowns(self.w, i)
+            ws = np.asarray(ws, float)
+            t0 = float(ws[k]) if t is None else t
+            dense = _CollocationDense(m, ws, float(T), t0, self.p,
+                                      [bvp._quad[q] for q in qnames])
+            segs.append(Segment(trip.mode, t0, t0 + float(T), trip.event, trip.reset, dense,
+                                trip.name))
+            t = t0 + float(T)
+        segs = anchor(sysm, segs, bvp.period, k)
+        return Orbit(sysm, self.params, segs, bvp.period, "collocation",
+                     {"formulation": bvp.problem.formulation, **self.stats})
+
+
+class _CollocationDense:
+    """Dense output of a collocation segment in physical time: states, then quadratures."""
+
+    def __init__(self, mesh: SegmentMesh, ws, T, t0, p, quads):
+        self.poly, self.T, self.t0, self.p = mesh.polynomial(ws), T, t0, p
+        self.mesh, self.quads = mesh, quads
+        g, wts = np.polynomial.legendre.leggauss(mesh.d + 2)
+        self.gx, self.gw = 0.5 * (g + 1), 0.5 * wts
+        # running integrals at the mesh points
+        self.cum = [np.zeros(len(quads))]
+        for k in range(mesh.ntst):
+            self.cum.append(self.cum[-1] + self._int(mesh.mesh[k], mesh.mesh[k + 1]))
+
+    def _int(self, a: float, b: float) -> np.ndarray:
+        if not self.quads or b <= a:
+            return np.zeros(len(self.quads))
+        vals = [[float(q(self.poly(a + (b - a) * x), self.p)) for q in self.quads] for x in self.gx]
+        return self.T * (b - a) * (self.gw @ np.array(vals))
+
+    def __call__(self, t: float) -> np.ndarray:
+        tau = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 0.0
+        k = int(np.clip(np.searchsorted(self.mesh.mesh, tau, side="right") - 1, 0, self.mesh.ntst - 1))
+        q = self.cum[k] + self._int(self.mesh.mesh[k], tau)
+        return np.concatenate([self.poly(tau), q])
+
+
+def orbit_pieces(orbit: Orbit, problem: SignatureProblem) -> list:
+    """Time intervals of ``orbit`` matching each triplet of ``problem`` (in order).
+
+    An anchored problem needs the orbit's own signature; a cyclic one the
+    orbit's physical triplets up to rotation (the wrap piece merges into the
+    segment it interrupts).
+    """
+    sig = problem.signature
+    segs = orbit.segments
+    if problem.formulation == "anchored":
+        if orbit.signature != sig:
+            raise SignatureError(f"the orbit at {orbit.params} has signature {orbit.signature}, "
+                                 f"not {sig}; start from an orbit of this signature")
+        return [(s.t_start, s.t_end) for s in segs]
+    wrap = orbit.system.wrap
+    items = [(s.triplet, s.t_start, s.t_end, (s.event, s.reset) == wrap) for s in segs]
+    if items and items[-1][3]:                       # merge the wrap piece into the first
+        last = items.pop()
+        first = items.pop(0) if items else None
+        if first is None or first[0] is None:
+            raise SignatureError("cannot build a cyclic guess from this orbit")
+        items.insert(0, (first[0], last[1] - orbit.period, first[2], False))
+    names = [it[0] for it in items]
+    for r in range(len(names)):
+        if names[r:] + names[:r] == sig:
+            rot = items[r:] + [(a, b + orbit.period, c + orbit.period, d) for a, b, c, d in items[:r]]
+            return [(b, c) for _, b, c, _ in rot]
+    raise SignatureError(f"the orbit at {orbit.params} has cyclic signature {names}, which is not "
+                         f"a rotation of {sig}; start from an orbit of this signature")
+
+
+# ------------------------------------------------------------------ accuracy
+def refined(bvp: DiscreteBVP, sol: BVPSolution | None = None, factor: int = 2) -> DiscreteBVP:
+    """The same problem on meshes with ``factor`` times the intervals, equidistributed
+    from ``sol`` when given (uniform bisection otherwise)."""
+    meshes = []
+    for i, m in enumerate(bvp.meshes):
+        if sol is None:
+            mesh = np.interp(np.linspace(0, m.ntst, factor * m.ntst + 1), np.arange(m.ntst + 1),
+                             m.mesh)
+        else:
+            mesh = m.equidistributed(np.asarray(bvp.segment_unknowns(sol.w, i)[0]),
+                                     factor * m.ntst)
+        meshes.append(SegmentMesh(m.n, mesh, m.d))
+    return DiscreteBVP(bvp.problem, bvp.settings, meshes)
+
+
+def compare(coarse: BVPSolution, fine: BVPSolution) -> np.ndarray:
+    """Per segment: max difference of duration and end state between two solutions."""
+    out = []
+    for i in range(len(coarse.bvp.meshes)):
+        (wc, Tc), (wf, Tf) = (s.bvp.segment_unknowns(s.w, i) for s in (coarse, fine))
+        ec = coarse.bvp.meshes[i].end(np.asarray(wc))
+        ef = fine.bvp.meshes[i].end(np.asarray(wf))
+        out.append(max(abs(float(Tc) - float(Tf)), float(np.max(np.abs(ec - ef)))))
+    return np.array(out)
+
+
+def solve_accurate(problem: SignatureProblem, params, guess,
+                   settings: Collocation = Collocation()) -> BVPSolution:
+    """Solve, estimate the error per segment against a solve on bisected meshes, and
+    (with ``settings.adapt``) double NTST on equidistributed meshes until the estimate
+    meets ``settings.tol``. The returned solution carries ``stats['error_estimate']``
+    (per segment) and ``stats['ntst']``."""
+    bvp = discretize(problem, settings)
+    sol = bvp.solve(params, guess)
+    while True:
+        fine_bvp = refined(bvp)
+        fine = fine_bvp.solve(params, sol)
+        err = compare(sol, fine)
+        ntst = [m.ntst for m in bvp.meshes]
+        if err.max() <= settings.tol or not settings.adapt:
+            break
+        if 2 * max(ntst) > settings.max_ntst:
+            from .errors import SolverError
+            raise SolverError(f"signature {problem.signature}: error estimate {err.max():.2g} "
+                              f"> tol {settings.tol:g} with NTST up to {max(ntst)}; raise "
+                              f"max_ntst or tol, or use a larger ncol")
+        bvp = refined(bvp, sol)
+        sol = bvp.solve(params, sol)
+    sol.stats.update(error_estimate=err.tolist(), ntst=ntst, ncol=settings.ncol)
+    return sol
+
+
+def solve_orbit(system: HybridSystem, params: dict, signature: list | None = None,
+                settings: Collocation = Collocation(), guess: Orbit | None = None) -> Orbit:
+    """Periodic orbit by collocation; the simulator supplies signature and guess."""
+    from .simulate import periodic_orbit
+    guess = guess or periodic_orbit(system, params)
+    problem = SignatureProblem(system, signature or guess.signature)
+    sol = solve_accurate(problem, params, guess, settings)
+    return sol.to_orbit()

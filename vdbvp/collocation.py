@@ -1,0 +1,172 @@
+"""Gauss-Legendre collocation of one segment, dy/dtau = T f(y, p) on tau in [0, 1].
+
+The settings (:class:`Collocation`) are kept apart from the model: a segment's
+discretisation only needs the state dimension, a mesh and NCOL. On each mesh
+interval the state is the polynomial of degree NCOL through the interval's
+start value and its values at the NCOL Gauss-Legendre points; the interval's
+end value is that polynomial at 1, which is the next interval's start
+(continuity by construction, so it is no unknown). Mesh-point values are then
+superconvergent, of order 2*NCOL.
+
+Unknown layout of a segment: ``[y(0) (n), interval 0 values (NCOL*n), ...]``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .errors import VdbvpError
+
+
+@dataclass(frozen=True)
+class Collocation:
+    """Discretisation settings: NTST mesh intervals of NCOL Gauss points per segment.
+
+    ``tol`` is the target for the estimated error of the mesh-point values and
+    durations; with ``adapt`` the mesh is equidistributed and NTST doubled
+    until the estimate meets it (never beyond ``max_ntst``).
+    """
+
+    ntst: int = 6
+    ncol: int = 5
+    tol: float = 1e-11
+    adapt: bool = True
+    max_ntst: int = 96
+
+    def __post_init__(self):
+        if not isinstance(self.ncol, int) or not 2 <= self.ncol <= 7:
+            raise VdbvpError(f"Collocation: ncol = {self.ncol!r} must be an integer in 2..7")
+        if not isinstance(self.ntst, int) or self.ntst < 1:
+            raise VdbvpError(f"Collocation: ntst = {self.ntst!r} must be a positive integer")
+        if not self.tol > 0:
+            raise VdbvpError(f"Collocation: tol = {self.tol!r} must be positive")
+        if self.max_ntst < self.ntst:
+            raise VdbvpError("Collocation: max_ntst must be >= ntst")
+
+
+class SegmentMesh:
+    """Collocation of one segment on a fixed mesh of [0, 1]."""
+
+    def __init__(self, n: int, mesh, ncol: int):
+        self.n, self.d = n, ncol
+        self.mesh = np.asarray(mesh, float)
+        if self.mesh[0] != 0 or abs(self.mesh[-1] - 1) > 1e-15 or np.any(np.diff(self.mesh) <= 0):
+            raise VdbvpError("a segment mesh must increase strictly from 0 to 1")
+        self.ntst = len(self.mesh) - 1
+        self.h = np.diff(self.mesh)
+        self.tau = np.array(ca.collocation_points(ncol, "legendre"))
+        C, D, B = ca.collocation_coeff(list(self.tau))
+        self.C, self.D, self.B = np.array(C), np.array(D).ravel(), np.array(B).ravel()
+        self.c = np.concatenate([[0.0], self.tau])        # local nodes of an interval
+        self.nvar = n * (1 + self.ntst * ncol)
+
+    @classmethod
+    def uniform(cls, n: int, ntst: int, ncol: int) -> "SegmentMesh":
+        return cls(n, np.linspace(0, 1, ntst + 1), ncol)
+
+    # ---- symbolic / numeric (works for SX, MX and numpy)
+    def intervals(self, w):
+        """Yield (k, Z) with Z = [start | Gauss values] (n x (d+1)) per interval."""
+        n, d = self.n, self.d
+        x = w[0:n]
+        for k in range(self.ntst):
+            off = n + k * n * d
+            Xk = ca.reshape(w[off: off + n * d], n, d) if not isinstance(w, np.ndarray) \
+                else w[off: off + n * d].reshape(d, n).T
+            Z = ca.horzcat(x, Xk) if not isinstance(w, np.ndarray) else np.column_stack([x, Xk])
+            yield k, Z
+            x = Z @ self.D
+
+    def start(self, w):
+        return w[0:self.n]
+
+    def end(self, w):
+        for _, Z in self.intervals(w):
+            pass
+        return Z @ self.D
+
+    def residuals(self, w, T, p, f: ca.Function) -> list:
+        """Collocation equations h y'(tau_j) = h T f(y(tau_j), p), per interval.
+
+        Scaled by the interval length h so that the rounding floor of the
+        residual does not grow as the mesh is refined.
+        """
+        out = []
+        for k, Z in self.intervals(w):
+            dZ = Z @ self.C
+            for j in range(self.d):
+                out.append(dZ[:, j] - self.h[k] * T * f(Z[:, j + 1], p))
+        return out
+
+    def integral(self, w, T, p, q: ca.Function):
+        """T * integral over [0, 1] of q(y(tau), p), by the Gauss rule of each interval."""
+        total = 0
+        for k, Z in self.intervals(w):
+            for j in range(self.d):
+                total = total + self.h[k] * self.B[j] * q(Z[:, j + 1], p)
+        return T * total
+
+    # ---- numeric helpers on a solved segment
+    def node_values(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All nodes tau (interval starts, Gauss points, end) and states (rows)."""
+        taus, ys = [], []
+        for k, Z in self.intervals(np.asarray(w, float)):
+            taus.extend(self.mesh[k] + self.h[k] * self.c)
+            ys.extend(Z.T)
+        taus.append(1.0)
+        ys.append(self.end(np.asarray(w, float)))
+        return np.array(taus), np.array(ys)
+
+    def polynomial(self, w: np.ndarray):
+        """Callable tau -> state of the collocation polynomial (piecewise)."""
+        Zs = [Z for _, Z in self.intervals(np.asarray(w, float))]
+        c = self.c
+        weights = np.array([1 / np.prod([c[r] - c[m] for m in range(len(c)) if m != r])
+                            for r in range(len(c))])
+
+        def poly(tau: float) -> np.ndarray:
+            k = int(np.clip(np.searchsorted(self.mesh, tau, side="right") - 1, 0, self.ntst - 1))
+            s = (tau - self.mesh[k]) / self.h[k]
+            L = np.array([weights[r] * np.prod([s - c[m] for m in range(len(c)) if m != r])
+                          for r in range(len(c))])
+            return Zs[k] @ L
+        return poly
+
+    def top_derivative(self, w: np.ndarray) -> np.ndarray:
+        """d-th tau-derivative of the polynomial on each interval (ntst x n)."""
+        c, d = self.c, self.d
+        lead = np.array([math.factorial(d) / np.prod([c[r] - c[m] for m in range(d + 1) if m != r])
+                         for r in range(d + 1)])
+        return np.array([(Z @ lead) / self.h[k] ** d
+                         for k, Z in self.intervals(np.asarray(w, float))])
+
+    def equidistributed(self, w: np.ndarray, ntst: int) -> np.ndarray:
+        """A mesh of ``ntst`` intervals equidistributing |y^(d+1)|^(1/(d+1)), as AUTO does."""
+        D = self.top_derivative(w)
+        if self.ntst == 1:
+            return np.linspace(0, 1, ntst + 1)
+        jumps = np.linalg.norm(np.diff(D, axis=0), axis=1)          # at interior mesh points
+        mid = 0.5 * (self.h[:-1] + self.h[1:])
+        dd = np.concatenate([[jumps[0] / mid[0]], jumps / mid, [jumps[-1] / mid[-1]]])
+        dens = 0.5 * (dd[:-1] + dd[1:]) ** (1.0 / (self.d + 1))       # per interval
+        dens = np.maximum(dens, 1e-3 * max(dens.max(), 1e-300)) + 1e-300
+        cum = np.concatenate([[0.0], np.cumsum(dens * self.h)])
+        new = np.interp(np.linspace(0, cum[-1], ntst + 1), cum, self.mesh)
+        new[0], new[-1] = 0.0, 1.0
+        return new
+
+    def resample(self, w: np.ndarray, other: "SegmentMesh") -> np.ndarray:
+        """Unknowns on ``other``'s mesh interpolated from this polynomial."""
+        return other.pack(self.polynomial(w))
+
+    def pack(self, fn) -> np.ndarray:
+        """Unknown vector from a callable tau -> state (an initial guess)."""
+        parts = [np.asarray(fn(0.0), float).ravel()[: self.n]]
+        for k in range(self.ntst):
+            for tj in self.tau:
+                parts.append(np.asarray(fn(self.mesh[k] + self.h[k] * tj), float).ravel()[: self.n])
+        return np.concatenate(parts)
