@@ -205,7 +205,7 @@ class DiscreteBVP:
 def _ipopt(w, p, F):
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 100,
-            "ipopt.hessian_constant": "no", "expand": True}
+            "ipopt.hessian_approximation": "limited-memory", "expand": True}
     return ca.nlpsol("bvp", "ipopt", {"x": w, "p": p, "f": 0, "g": F}, opts)
 
 
@@ -346,13 +346,18 @@ def refined(bvp: DiscreteBVP, sol: BVPSolution | None = None, factor: int = 2) -
 
 
 def compare(coarse: BVPSolution, fine: BVPSolution) -> np.ndarray:
-    """Per segment: max difference of duration and end state between two solutions."""
+    """Per segment: max difference of duration, end state and quadrature integrals."""
     out = []
+    quads = list(coarse.bvp._quad.values())
     for i in range(len(coarse.bvp.meshes)):
-        (wc, Tc), (wf, Tf) = (s.bvp.segment_unknowns(s.w, i) for s in (coarse, fine))
-        ec = coarse.bvp.meshes[i].end(np.asarray(wc))
-        ef = fine.bvp.meshes[i].end(np.asarray(wf))
-        out.append(max(abs(float(Tc) - float(Tf)), float(np.max(np.abs(ec - ef)))))
+        diffs = []
+        for s in (coarse, fine):
+            ws, T = s.bvp.segment_unknowns(s.w, i)
+            m = s.bvp.meshes[i]
+            ws = np.asarray(ws)
+            diffs.append(np.concatenate([[float(T)], m.end(ws),
+                                         [float(m.integral(ws, T, s.p, q)) for q in quads]]))
+        out.append(float(np.max(np.abs(diffs[0] - diffs[1]))))
     return np.array(out)
 
 

@@ -10,6 +10,7 @@ import json
 import sys
 
 from . import __version__
+from .collocation import Collocation
 from .errors import VdbvpError
 from .expressions import evaluate
 
@@ -52,8 +53,15 @@ def build_parser() -> argparse.ArgumentParser:
     orb.add_argument("--plot", metavar="FILE.png", help="draw v(t) (and x(t) with --periods)")
     orb.add_argument("--periods", type=_positive_int, metavar="N",
                      help="also draw the displacement x(t) over N periods")
-    orb.add_argument("--method", choices=["simulation"], default="simulation",
-                     help="how the orbit is computed")
+    orb.add_argument("--method", choices=["simulation", "collocation"], default="simulation",
+                     help="exact event-driven simulation, or the collocation BVP of the "
+                          "simulated signature solved by IPOPT")
+    orb.add_argument("--ntst", type=_positive_int, default=Collocation.ntst,
+                     help=f"collocation: mesh intervals per segment (default {Collocation.ntst})")
+    orb.add_argument("--ncol", type=_positive_int, default=Collocation.ncol,
+                     help=f"collocation: Gauss points per interval, 2..7 (default {Collocation.ncol})")
+    orb.add_argument("--tol", type=_number, default=Collocation.tol,
+                     help=f"collocation: error tolerance of the mesh (default {Collocation.tol:g})")
     orb.set_defaults(func=_cmd_orbit)
     return parser
 
@@ -63,8 +71,13 @@ def _cmd_orbit(args) -> None:
     from .systems import VDS
 
     params = {"eps": args.eps, "alpha": args.alpha, "phi": args.phi}
-    VDS.parameter_vector(params)        # domain errors before any work
+    VDS.parameter_vector(params)        # input errors before any work
+    settings = Collocation(ntst=args.ntst, ncol=args.ncol, tol=args.tol,
+                           max_ntst=max(args.ntst, Collocation.max_ntst))
     orbit = periodic_orbit(VDS, params)
+    if args.method == "collocation":
+        from .bvp import solve_orbit
+        orbit = solve_orbit(VDS, params, settings=settings, guess=orbit)
     if args.plot:
         if not args.plot.lower().endswith(".png"):
             raise VdbvpError(f"--plot {args.plot}: the file name must end in .png")

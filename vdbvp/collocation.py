@@ -3,12 +3,14 @@
 The settings (:class:`Collocation`) are kept apart from the model: a segment's
 discretisation only needs the state dimension, a mesh and NCOL. On each mesh
 interval the state is the polynomial of degree NCOL through the interval's
-start value and its values at the NCOL Gauss-Legendre points; the interval's
-end value is that polynomial at 1, which is the next interval's start
-(continuity by construction, so it is no unknown). Mesh-point values are then
-superconvergent, of order 2*NCOL.
+start value and its values at the NCOL Gauss-Legendre points; its value at the
+interval's end must equal the next interval's start (continuity equations).
+Keeping every interval's start as an unknown keeps the Jacobian banded:
+eliminating it would chain each interval to all earlier ones and fill the
+lower triangle. Mesh-point values are superconvergent, of order 2*NCOL.
 
-Unknown layout of a segment: ``[y(0) (n), interval 0 values (NCOL*n), ...]``.
+Unknown layout of a segment: ``[interval k: start (n), Gauss values (NCOL*n)]``
+for k = 0..NTST-1; the segment's end is the last polynomial at 1.
 """
 
 from __future__ import annotations
@@ -62,7 +64,7 @@ class SegmentMesh:
         C, D, B = ca.collocation_coeff(list(self.tau))
         self.C, self.D, self.B = np.array(C), np.array(D).ravel(), np.array(B).ravel()
         self.c = np.concatenate([[0.0], self.tau])        # local nodes of an interval
-        self.nvar = n * (1 + self.ntst * ncol)
+        self.nvar = n * self.ntst * (ncol + 1)
 
     @classmethod
     def uniform(cls, n: int, ntst: int, ncol: int) -> "SegmentMesh":
@@ -71,15 +73,13 @@ class SegmentMesh:
     # ---- symbolic / numeric (works for SX, MX and numpy)
     def intervals(self, w):
         """Yield (k, Z) with Z = [start | Gauss values] (n x (d+1)) per interval."""
-        n, d = self.n, self.d
-        x = w[0:n]
+        n, m = self.n, self.n * (self.d + 1)
         for k in range(self.ntst):
-            off = n + k * n * d
-            Xk = ca.reshape(w[off: off + n * d], n, d) if not isinstance(w, np.ndarray) \
-                else w[off: off + n * d].reshape(d, n).T
-            Z = ca.horzcat(x, Xk) if not isinstance(w, np.ndarray) else np.column_stack([x, Xk])
-            yield k, Z
-            x = Z @ self.D
+            chunk = w[k * m: (k + 1) * m]
+            if isinstance(w, np.ndarray):
+                yield k, chunk.reshape(self.d + 1, n).T
+            else:
+                yield k, ca.reshape(chunk, n, self.d + 1)
 
     def start(self, w):
         return w[0:self.n]
@@ -95,11 +95,14 @@ class SegmentMesh:
         Scaled by the interval length h so that the rounding floor of the
         residual does not grow as the mesh is refined.
         """
-        out = []
+        out, prev = [], None
         for k, Z in self.intervals(w):
+            if prev is not None:                       # continuity at the mesh point
+                out.append(Z[:, 0] - prev @ self.D)
             dZ = Z @ self.C
             for j in range(self.d):
                 out.append(dZ[:, j] - self.h[k] * T * f(Z[:, j + 1], p))
+            prev = Z
         return out
 
     def integral(self, w, T, p, q: ca.Function):
@@ -165,8 +168,8 @@ class SegmentMesh:
 
     def pack(self, fn) -> np.ndarray:
         """Unknown vector from a callable tau -> state (an initial guess)."""
-        parts = [np.asarray(fn(0.0), float).ravel()[: self.n]]
+        parts = []
         for k in range(self.ntst):
-            for tj in self.tau:
-                parts.append(np.asarray(fn(self.mesh[k] + self.h[k] * tj), float).ravel()[: self.n])
+            for cj in self.c:
+                parts.append(np.asarray(fn(self.mesh[k] + self.h[k] * cj), float).ravel()[: self.n])
         return np.concatenate(parts)
