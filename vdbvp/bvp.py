@@ -32,10 +32,25 @@ from .solvers import solve_square
 class SignatureProblem:
     """The BVP model of one signature: segments, links, closure (no discretisation)."""
 
-    def __init__(self, system: HybridSystem, signature: list):
+    def __init__(self, system: HybridSystem, signature: list, splits=()):
+        """``splits``: 0-based indices of segments cut in two at an interior point
+        (no event there; conditions such as adding-sliding act on the cut)."""
         self.system = system
         self.signature = list(signature)
         self.triplets = check_signature(system, self.signature, cyclic=True)
+        self.splits = tuple(sorted(set(splits)))
+        for k in self.splits:
+            if not 0 <= k < len(self.triplets):
+                raise SignatureError(f"split segment {k + 1} is outside the signature "
+                                     f"{self.signature}")
+        # pieces: (triplet, label, ends_on_split)
+        self.pieces = []
+        for k, trip in enumerate(self.triplets):
+            if k in self.splits:
+                self.pieces.append((trip, f"seg{k + 1}a", True))
+                self.pieces.append((trip, f"seg{k + 1}b", False))
+            else:
+                self.pieces.append((trip, f"seg{k + 1}", False))
         wraps = [t.name for t in self.triplets if system.wrap and (t.event, t.reset) == system.wrap]
         if len(wraps) > 1:
             raise SignatureError(f"signature {self.signature} wraps the period {len(wraps)} times "
@@ -46,7 +61,16 @@ class SignatureProblem:
             raise SignatureError(f"{system.name} has no periodic state to close the orbit on")
 
     def __repr__(self):
-        return f"SignatureProblem({self.system.name}, {self.signature}, {self.formulation})"
+        sp = f", splits={list(self.splits)}" if self.splits else ""
+        return f"SignatureProblem({self.system.name}, {self.signature}, {self.formulation}{sp})"
+
+    def piece_index(self, segment: int, part: str = "") -> int:
+        """Index in ``pieces`` of 0-based signature segment ``segment`` (part 'a'/'b' if split)."""
+        label = f"seg{segment + 1}{part}"
+        for i, (_, lab, _) in enumerate(self.pieces):
+            if lab == label or (not part and lab == label + "a"):
+                return i
+        raise SignatureError(f"no segment {label} in {self!r}")
 
 
 def discretize(problem: SignatureProblem, settings: Collocation = Collocation(),
@@ -54,7 +78,7 @@ def discretize(problem: SignatureProblem, settings: Collocation = Collocation(),
     """Join a model and discretisation settings (uniform meshes unless given)."""
     n = len(problem.system.states)
     if meshes is None:
-        meshes = [SegmentMesh.uniform(n, settings.ntst, settings.ncol) for _ in problem.triplets]
+        meshes = [SegmentMesh.uniform(n, settings.ntst, settings.ncol) for _ in problem.pieces]
     return DiscreteBVP(problem, settings, meshes)
 
 
@@ -77,10 +101,9 @@ class DiscreteBVP:
         n = len(sysm.states)
         self.unknowns, self.equations = [], []
         offs, pos = [], 0
-        for i, (trip, m) in enumerate(zip(problem.triplets, meshes)):
-            self.unknowns.append(_Block(f"seg{i + 1} {trip.name} ({trip.mode}) states", pos,
-                                        pos + m.nvar))
-            self.unknowns.append(_Block(f"seg{i + 1} {trip.name} duration T", pos + m.nvar,
+        for (trip, lab, _), m in zip(problem.pieces, meshes):
+            self.unknowns.append(_Block(f"{lab} {trip.name} ({trip.mode}) states", pos, pos + m.nvar))
+            self.unknowns.append(_Block(f"{lab} {trip.name} duration T", pos + m.nvar,
                                         pos + m.nvar + 1))
             offs.append(pos)
             pos += m.nvar + 1
@@ -92,23 +115,24 @@ class DiscreteBVP:
         rs = {r: ca.Function(f"g_{r}", [sysm.y, p], [g]) for r, g in sysm.resets.items()}
         parts = []
         segs = [self.segment_unknowns(w, i) for i in range(len(meshes))]
-        for i, (trip, m) in enumerate(zip(problem.triplets, meshes)):
-            ws, T = segs[i]
-            parts.append((f"seg{i + 1} {trip.name} collocation",
+        for (trip, lab, _), m, (ws, T) in zip(problem.pieces, meshes, segs):
+            parts.append((f"{lab} {trip.name} collocation",
                           ca.vertcat(*m.residuals(ws, T, p, f[trip.mode]))))
         shift = np.zeros(n)
         shift[self.k_phase] = self.period * (1 - problem.n_wraps)
         M = len(meshes)
-        for i, (trip, m) in enumerate(zip(problem.triplets, meshes)):
-            ws, _ = segs[i]
-            y_end = m.end(ws)
-            parts.append((f"seg{i + 1} {trip.name} ends on {trip.event} = 0", ev[trip.event](y_end, p)))
+        for i, ((trip, lab, split), m) in enumerate(zip(problem.pieces, meshes)):
+            y_end = m.end(segs[i][0])
             j = (i + 1) % M
-            nxt = problem.triplets[j]
+            nxt, nlab, _ = problem.pieces[j]
             y_next = meshes[j].start(segs[j][0])
+            if split:                                   # an interior cut: continuity only
+                parts.append((f"link {lab}->{nlab}: continuity at the cut", y_next - y_end))
+                continue
+            parts.append((f"{lab} {trip.name} ends on {trip.event} = 0", ev[trip.event](y_end, p)))
             closing = j == 0
             rhs = rs[trip.reset](y_end, p) - (shift if closing else 0)
-            parts.append((f"link seg{i + 1}->seg{j + 1}: y(0) of {nxt.name} = {trip.reset}(y(1) of "
+            parts.append((f"link {lab}->{nlab}: y(0) of {nxt.name} = {trip.reset}(y(1) of "
                           f"{trip.name})" + (" - period shift" if closing and shift.any() else ""),
                           y_next - rhs))
         pos = 0
@@ -122,6 +146,22 @@ class DiscreteBVP:
                       for name, q in sysm.quadratures.items()}
         self._num = num
         self._solver = None
+
+    # ---- symbolic views for conditions (expressions in w_sym, p_sym)
+    def start_expr(self, i: int):
+        return self.meshes[i].start(self.segment_unknowns(self.w_sym, i)[0])
+
+    def end_expr(self, i: int):
+        return self.meshes[i].end(self.segment_unknowns(self.w_sym, i)[0])
+
+    def duration_expr(self, i: int):
+        return self.segment_unknowns(self.w_sym, i)[1]
+
+    def integral_expr(self, name: str | None = None):
+        """Integral over the whole orbit of a quadrature's integrand."""
+        q = self._quad[name or next(iter(self._quad))]
+        return sum(m.integral(*self.segment_unknowns(self.w_sym, i), self.p_sym, q)
+                   for i, m in enumerate(self.meshes))
 
     # ---- layout
     def segment_unknowns(self, w, i: int):
@@ -147,9 +187,18 @@ class DiscreteBVP:
         return next(b.name for b in self.equations if b.start <= index < b.stop)
 
     # ---- initial guesses
-    def guess_from_orbit(self, orbit: Orbit) -> np.ndarray:
-        """Unknowns sampled from an orbit of the same signature (any method)."""
-        pieces = orbit_pieces(orbit, self.problem)
+    def guess_from_orbit(self, orbit: Orbit, split_times: dict | None = None) -> np.ndarray:
+        """Unknowns sampled from an orbit of the same signature (any method).
+
+        A split segment is cut at ``split_times[segment]`` (0-based), else midway.
+        """
+        pieces = []
+        for k, (t0, t1) in enumerate(orbit_pieces(orbit, self.problem)):
+            if k in self.problem.splits:
+                ts = (split_times or {}).get(k, 0.5 * (t0 + t1))
+                pieces += [(t0, ts), (ts, t1)]
+            else:
+                pieces.append((t0, t1))
         w = np.zeros(self.nw)
         for i, (m, (t0, t1)) in enumerate(zip(self.meshes, pieces)):
             o = self.offsets[i]
@@ -252,24 +301,49 @@ class BVPSolution:
             tot += float(m.integral(np.asarray(ws), T, self.p, q))
         return tot
 
-    def to_orbit(self) -> Orbit:
-        """The same Orbit object the simulator returns, anchored at t = 0."""
+    def to_orbit(self, anchored: bool = True) -> Orbit:
+        """The same Orbit object the simulator returns, anchored at t = 0.
+
+        ``anchored=False`` keeps the BVP's own segment order and continuous
+        times (what continuation monitors need: segment numbers stay put).
+        """
         bvp, sysm = self.bvp, self.bvp.system
         k = bvp.k_phase
         qnames = list(sysm.quadratures)
-        segs, t = [], None
-        for i, (trip, m) in enumerate(zip(bvp.problem.triplets, bvp.meshes)):
+        segs, t, cut = [], None, None
+        for i, ((trip, _, split), m) in enumerate(zip(bvp.problem.pieces, bvp.meshes)):
             ws, T = bvp.segment_unknowns(self.w, i)
             ws = np.asarray(ws, float)
             t0 = float(ws[k]) if t is None else t
             dense = _CollocationDense(m, ws, float(T), t0, self.p,
                                       [bvp._quad[q] for q in qnames])
-            segs.append(Segment(trip.mode, t0, t0 + float(T), trip.event, trip.reset, dense,
-                                trip.name))
-            t = t0 + float(T)
-        segs = anchor(sysm, segs, bvp.period, k)
+            if cut is not None:                  # second part of a split segment: rejoin
+                first = segs.pop()
+                dense = _Joined(first.dense, t0, dense, len(sysm.states))
+                t0 = first.t_start
+            segs.append(Segment(trip.mode, t0, t0 + float(T) if cut is None else t + float(T),
+                                trip.event, trip.reset, dense, trip.name))
+            t = segs[-1].t_end
+            cut = t if split else None
+        if anchored:
+            segs = anchor(sysm, segs, bvp.period, k)
         return Orbit(sysm, self.params, segs, bvp.period, "collocation",
                      {"formulation": bvp.problem.formulation, **self.stats})
+
+
+class _Joined:
+    """Dense output of a split segment's two parts, quadratures running on."""
+
+    def __init__(self, a, t_cut: float, b, n: int):
+        self.a, self.t_cut, self.b, self.n = a, t_cut, b, n
+        self.offset = np.asarray(a(t_cut))[n:]
+
+    def __call__(self, t: float) -> np.ndarray:
+        if t <= self.t_cut:
+            return self.a(t)
+        z = np.array(self.b(t), float)
+        z[self.n:] += self.offset
+        return z
 
 
 class _CollocationDense:

@@ -63,7 +63,25 @@ def build_parser() -> argparse.ArgumentParser:
     orb.add_argument("--tol", type=_number, default=Collocation.tol,
                      help=f"collocation: error tolerance of the mesh (default {Collocation.tol:g})")
     orb.set_defaults(func=_cmd_orbit)
+    run = sub.add_parser("run", help="a continuation run from a YAML file",
+                         description="Continue the curves of a YAML run file; writes run.json, "
+                                     "one CSV per branch, an HDF5 file and the figure.")
+    run.add_argument("file", help="run file, e.g. problems/fig3.yaml")
+    run.add_argument("--out", metavar="DIR", help="output folder (default runs/<problem>/)")
+    run.add_argument("--quiet", action="store_true", help="no progress display")
+    run.set_defaults(func=_cmd_run)
     return parser
+
+
+def _cmd_run(args) -> None:
+    from .runs import run_file
+    rec = run_file(args.file, args.out, quiet=args.quiet)
+    out = args.out or f"runs/{rec['problem']}"
+    for br in rec["branches"]:
+        print(f"{br['name']:6s} {br['points']:4d} points  {br['wall_time']:6.1f} s  "
+              f"{1e3 * br['time_per_step']:6.1f} ms/step  ends: {' | '.join(br['stopped'])}")
+    print(f"wrote {out}/run.json, {len(rec['branches'])} CSV files, {rec['problem']}.h5, "
+          f"{rec['figure']} in {rec['wall_time']:.1f} s")
 
 
 def _cmd_orbit(args) -> None:

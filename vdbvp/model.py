@@ -248,6 +248,19 @@ class HybridSystem:
                 return trip
         return None
 
+    def event_matching(self, expr) -> str:
+        """The event equal to +-``expr`` (checked at random points), e.g. h_b for h_b >= 0."""
+        f = ca.Function("e", [self.y, self.p], [ca.SX(expr)])
+        rng = np.random.default_rng(0)
+        pts = [(rng.uniform(-1, 1, self.y.numel()), rng.uniform(0.1, 0.9, self.p.numel()))
+               for _ in range(3)]
+        for name, ev in self.events.items():
+            g = ca.Function("g", [self.y, self.p], [ev])
+            if all(abs(abs(float(f(y, p))) - abs(float(g(y, p)))) < 1e-12 and
+                   abs(float(g(y, p))) > 1e-9 for y, p in pts):
+                return name
+        raise ModelError(f"{self.name}: no event equals {expr}")
+
     # ---- parameters
     def parameter_vector(self, values: dict) -> np.ndarray:
         """Validate a ``{name: value}`` dict and return it in declaration order."""

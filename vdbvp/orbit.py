@@ -57,6 +57,12 @@ class Orbit:
         return [s.triplet or f"({s.mode},{s.event},{s.reset})" for s in self.segments]
 
     @property
+    def cyclic_signature(self) -> list:
+        """The signature without the artificial cut at t = 0 (no wrap triplets)."""
+        wrap = self.system.wrap
+        return [s.triplet for s in self.segments if (s.event, s.reset) != wrap]
+
+    @property
     def cyclic_modes(self) -> tuple:
         return cyclic_modes([s.mode for s in self.segments])
 

@@ -60,3 +60,43 @@ def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
+
+
+def plot_plane(record: dict, out_dir, path) -> None:
+    """The curves of a run in its parameter plane, labelled by branch name."""
+    import csv
+    from pathlib import Path
+
+    plane = record["plane"]
+    xn, yn = plane["x"]["name"], plane["y"]["name"]
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    for k, br in enumerate(record["branches"]):
+        with open(Path(out_dir) / br["csv"]) as f:
+            rows = list(csv.DictReader(f))
+        x = np.array([float(r[xn]) for r in rows])
+        y = np.array([float(r[yn]) for r in rows])
+        color = f"C{k % 10}"
+        cuts = np.where(np.abs(np.diff(x)) > 0.5 * (plane["x"]["max"] - plane["x"]["min"]))[0] + 1
+        for idx in np.split(np.arange(len(x)), cuts):
+            ax.plot(x[idx], y[idx], color=color, lw=1.8)
+        sp = [r for r in rows if r["label"] and r["label"] != "EP"]
+        for r in sp:
+            ax.plot(float(r[xn]), float(r[yn]), "o", ms=3.5, color=color)
+        m = len(x) // 2
+        ax.annotate(br["name"], (x[m], y[m]), textcoords="offset points", xytext=(4, 4),
+                    color=color, fontsize=10, fontweight="bold")
+    ax.set_xlim(plane["x"]["min"], plane["x"]["max"])
+    ax.set_ylim(plane["y"]["min"], plane["y"]["max"])
+    if xn == "phi":
+        ax.set_xticks(np.linspace(0, 2 * np.pi, 5))
+        ax.set_xticklabels(["0", "π/2", "π", "3π/2", "2π"])
+    names = {"phi": "φ", "eps": "ε", "alpha": "α"}
+    ax.set_xlabel(names.get(xn, xn))
+    ax.set_ylabel(names.get(yn, yn))
+    fixed = ", ".join(f"{names.get(k, k)} = {v:.4g}" for k, v in record["fixed"].items())
+    ax.set_title(f"{record.get('title') or record['problem']} ({fixed})", fontsize=10)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)

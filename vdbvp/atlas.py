@@ -1,0 +1,299 @@
+"""One-dimensional solution manifolds F(u) = 0, u in R^(n+1): a COCO-like atlas.
+
+The atlas knows nothing about orbits. It takes a :class:`Manifold` (CasADi
+expressions for F and the coordinates to report) and :class:`AtlasOptions`,
+and returns a :class:`Branch` of charts (points with tangents), labelled at
+special points. Corrector: pseudo-arclength, ``t.(u - u_pred) = 0`` added to
+F, solved by IPOPT with the predictor and tangent passed as NLP parameters,
+so a step rebuilds nothing. Events are located by Illinois regula falsi on the
+arclength: every trial is a corrector solve, so any monitor, smooth or not, works.
+
+Labels (as in COCO/AUTO): EP end point (box or closed loop), FP fold of a
+parameter, UZ user value, MX corrector failure at the minimum step, and any
+monitor name the caller declares as terminal or not.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+from scipy.sparse import vstack, csr_matrix
+from scipy.sparse.linalg import spsolve
+
+from .errors import SolverError, VdbvpError
+from .solvers import polish
+
+
+@dataclass(frozen=True)
+class AtlasOptions:
+    """Step control; every field maps onto a YAML key of a run's ``atlas`` block."""
+
+    h0: float = 0.02
+    h_min: float = 1e-5
+    h_max: float = 0.1
+    h_grow: float = 1.5
+    max_steps: int = 2000
+    angle_max: float = 0.2          # radians between successive tangents
+    fast_iterations: int = 3        # corrector iterations at or below which h grows
+    locate_tol: float = 1e-10
+    residual_tol: float = 1e-9
+
+    def __post_init__(self):
+        if not 0 < self.h_min <= self.h0 <= self.h_max:
+            raise VdbvpError("atlas: need 0 < h_min <= h0 <= h_max "
+                             f"(got h_min={self.h_min}, h0={self.h0}, h_max={self.h_max})")
+        if self.max_steps < 1:
+            raise VdbvpError("atlas: max_steps must be >= 1")
+
+
+@dataclass
+class Monitor:
+    """A scalar along the branch; a sign change is a special point ``label``."""
+
+    name: str
+    fn: Callable                    # u -> float
+    label: str
+    terminal: bool = False
+    value: float = 0.0
+
+
+@dataclass
+class Manifold:
+    """F(u) = 0 with n equations in n+1 unknowns, plus named coordinates of u."""
+
+    u: ca.SX
+    F: ca.SX
+    coords: dict                    # name -> index in u (reported parameters)
+    boxes: dict = field(default_factory=dict)      # name -> (lo, hi)
+    periodic: dict = field(default_factory=dict)   # name -> period
+    monitors: list = field(default_factory=list)
+    describe: Callable | None = None                # index -> equation name
+
+
+@dataclass
+class Chart:
+    u: np.ndarray
+    t: np.ndarray
+    s: float
+    label: str = ""
+    note: str = ""
+    iterations: int = 0
+    h: float = 0.0
+
+
+@dataclass
+class Branch:
+    charts: list
+    stop: str
+    wall_time: float
+
+    @property
+    def special(self) -> list:
+        return [c for c in self.charts if c.label]
+
+
+class Atlas:
+    """Continuation of a :class:`Manifold`; build once, :meth:`run` many times."""
+
+    def __init__(self, manifold: Manifold, options: AtlasOptions = AtlasOptions()):
+        self.m, self.opt = manifold, options
+        u, F = manifold.u, manifold.F
+        N = u.numel()
+        if F.numel() != N - 1:
+            raise VdbvpError(f"continuation needs n equations in n+1 unknowns; got "
+                             f"{F.numel()} equations in {N} unknowns")
+        self.N = N
+        up, tp = ca.SX.sym("u_pred", N), ca.SX.sym("t", N)
+        g = ca.vertcat(F, ca.dot(tp, u - up))
+        self.G = ca.Function("G", [u, ca.vertcat(up, tp)], [g])
+        self.JG = ca.Function("JG", [u, ca.vertcat(up, tp)], [ca.jacobian(g, u)])
+        self.JF = ca.Function("JF", [u], [ca.jacobian(F, u)])
+        self.Ff = ca.Function("F", [u], [F])
+        self.solver = ca.nlpsol("corrector", "ipopt",
+                                {"x": u, "p": ca.vertcat(up, tp), "f": 0, "g": g},
+                                {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                                 "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11,
+                                 "ipopt.max_iter": 30,
+                                 "ipopt.hessian_approximation": "limited-memory",
+                                 "expand": True})
+
+    # ---- pieces
+    def tangent(self, u: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
+        J = csr_matrix(self.JF(u).sparse())
+        A = vstack([J, csr_matrix(t_prev.reshape(1, -1))]).tocsc()
+        rhs = np.zeros(self.N)
+        rhs[-1] = 1.0
+        t = spsolve(A, rhs)
+        return t / np.linalg.norm(t)
+
+    def correct(self, u_pred: np.ndarray, t: np.ndarray):
+        """(u, iterations) or raise SolverError."""
+        par = np.concatenate([u_pred, t])
+        sol = self.solver(x0=u_pred, p=par, lbg=0, ubg=0)
+        st = self.solver.stats()
+        u = np.asarray(sol["x"]).ravel()
+        if st.get("success", False):
+            u = polish(u, par, self.G, self.JG)
+        res = np.abs(np.asarray(self.G(u, par)).ravel())
+        worst = float(res.max())
+        if not st.get("success", False) or not worst <= self.opt.residual_tol:
+            k = int(np.argmax(res))
+            name = self.m.describe(k) if self.m.describe and k < self.N - 1 else "arclength"
+            raise SolverError(f"corrector: IPOPT status {st.get('return_status')}, largest "
+                              f"residual {worst:.3g} in '{name}'")
+        return u, int(st.get("iter_count", 0))
+
+    def initial(self, u0: np.ndarray, direction: np.ndarray) -> Chart:
+        """Correct a start point with the tangent nearest ``direction``."""
+        t = self.tangent(u0, direction)
+        u, it = self.correct(u0, t)
+        t = self.tangent(u, t)
+        if t @ direction < 0:
+            t = -t
+        return Chart(u, t, 0.0, iterations=it)
+
+    def coord(self, u: np.ndarray, name: str) -> float:
+        return float(u[self.m.coords[name]])
+
+    # ---- the run
+    def run(self, start: Chart, label0: str = "EP", progress=None) -> Branch:
+        opt, m = self.opt, self.m
+        t0 = time.perf_counter()
+        start.label = start.label or label0
+        charts = [start]
+        mon_prev = {mo.name: mo.fn(start.u) - mo.value for mo in m.monitors}
+        fold_prev = {k: start.t[i] for k, i in m.coords.items()}
+        h, cur = opt.h0, start
+        stop = "max_steps"
+        for step in range(opt.max_steps):
+            try:
+                u_pred = cur.u + h * cur.t
+                u, it = self.correct(u_pred, cur.t)
+                t = self.tangent(u, cur.t)
+                angle = math.acos(max(-1.0, min(1.0, float(t @ cur.t))))
+                if angle > opt.angle_max and h > opt.h_min:
+                    raise SolverError(f"angle {angle:.3f} between tangents is too large")
+            except SolverError as exc:
+                if h <= opt.h_min:
+                    charts.append(Chart(cur.u, cur.t, cur.s, "MX", str(exc)))
+                    stop = f"MX: corrector failed at the minimum step ({exc})"
+                    break
+                h = max(opt.h_min, h / 2)
+                continue
+            new = Chart(u, t, cur.s + h, iterations=it, h=h)
+            # special points between cur and new; a box exit first (monitors may
+            # not be defined outside the box)
+            events = []
+            out = self._outside(u)
+            if out:
+                events.append(("EP", True, None, out))
+            else:
+                for mo in m.monitors:
+                    v, v0 = mo.fn(u) - mo.value, mon_prev[mo.name]
+                    if np.isfinite(v) and np.isfinite(v0) and v0 != 0 and np.sign(v) != np.sign(v0):
+                        events.append((mo.label, mo.terminal, mo, mo.name))
+                for k, i in m.coords.items():
+                    if np.sign(t[i]) != np.sign(fold_prev[k]) and fold_prev[k] != 0:
+                        events.append(("FP", False, None, k))
+            done = False
+            for lab, terminal, mo, what in sorted(events, key=lambda e: not e[1]):
+                pt = self._locate(cur, h, lab, mo, what)
+                if pt is not None:
+                    pt.label, pt.note = lab, what
+                    charts.append(pt)
+                    if terminal:
+                        stop = f"{lab}: {what}"
+                        done = True
+                        break
+            if done:
+                break
+            charts.append(new)
+            mon_prev = {mo.name: mo.fn(u) - mo.value for mo in m.monitors}
+            fold_prev = {k: t[i] for k, i in m.coords.items()}
+            cur = new
+            if progress:
+                progress(step, new)
+            if self._closed(start, new, len(charts)):
+                end = Chart(start.u.copy(), start.t.copy(), new.s, "EP", "closed loop")
+                charts.append(end)
+                stop = "EP: the curve closed on itself"
+                break
+            if it <= opt.fast_iterations and angle < opt.angle_max / 2:
+                h = min(opt.h_max, h * opt.h_grow)
+        if charts[-1].label == "" :
+            charts[-1].label = "EP"
+        return Branch(charts, stop, time.perf_counter() - t0)
+
+    def _outside(self, u) -> str | None:
+        for name, (lo, hi) in self.m.boxes.items():
+            x = self.coord(u, name)
+            if x < lo or x > hi:
+                return f"{name} left [{lo:g}, {hi:g}]"
+        return None
+
+    def _box_value(self, u, what) -> float:
+        """Signed distance to the box face named in ``what`` (negative outside)."""
+        name = what.split(" left")[0]
+        lo, hi = self.m.boxes[name]
+        x = self.coord(u, name)
+        return min(x - lo, hi - x)
+
+    def _closed(self, start: Chart, c: Chart, n: int) -> bool:
+        if n < 8 or not self.m.periodic:
+            return False
+        d = 0.0
+        for name, i in self.m.coords.items():
+            dx = c.u[i] - start.u[i]
+            per = self.m.periodic.get(name)
+            if per:
+                dx = (dx + per / 2) % per - per / 2
+            d = max(d, abs(dx))
+        return d < 0.5 * c.h and (c.u - start.u) @ start.t > -1  # back at the start
+
+    def _locate(self, cur: Chart, h: float, lab, mo, what):
+        """Point on the branch, between cur (s=0) and s=h, where the event function vanishes."""
+        if mo is not None:
+            fn = lambda u: mo.fn(u) - mo.value  # noqa: E731
+        elif lab == "FP":
+            i = self.m.coords[what]
+            fn = lambda u: self.tangent(u, cur.t)[i]  # noqa: E731
+        else:
+            fn = lambda u: self._box_value(u, what)  # noqa: E731
+        a, fa = 0.0, fn(cur.u)
+        b = h
+        try:
+            ub, _ = self.correct(cur.u + b * cur.t, cur.t)
+        except SolverError:
+            return None
+        fb = fn(ub)
+        side = 0
+        best = (b, ub)
+        for _ in range(60):
+            if fa == fb:
+                break
+            s = b - fb * (b - a) / (fb - fa)
+            try:
+                us, it = self.correct(cur.u + s * cur.t, cur.t)
+            except SolverError:
+                break
+            fs = fn(us)
+            best = (s, us)
+            if abs(fs) <= self.opt.locate_tol or abs(b - a) < 1e-14:
+                break
+            if np.sign(fs) == np.sign(fb):
+                b, fb = s, fs
+                if side == -1:
+                    fa /= 2
+                side = -1
+            else:
+                a, fa = s, fs
+                if side == 1:
+                    fb /= 2
+                side = 1
+        s, us = best
+        return Chart(us, self.tangent(us, cur.t), cur.s + s, h=s)

@@ -1,0 +1,313 @@
+"""YAML-driven continuation runs: ``vdbvp run problems/fig3.yaml``.
+
+A branch starts from a *parameter point*. The runner simulates there, takes
+the cyclic signature, continues it in one parameter until the first
+admissibility margin (or, for zero drift, the mean velocity) crosses zero,
+turns that zero into a condition, frees the second plane parameter and
+continues the curve both ways to its ends. Output (atomic writes, see README):
+run.json, one CSV per branch, <problem>.h5 with full solutions, <problem>.png.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .atlas import AtlasOptions
+from .bvp import SignatureProblem
+from .collocation import Collocation
+from .conditions import adding_sliding, crossing_sliding, zero_drift
+from .continuation import Continuation, margin_kind
+from .errors import VdbvpError
+from .io import atomic_path, write_json, write_text
+from .model import Periodic
+from .schema import load_run
+from .simulate import periodic_orbit
+from .systems import SYSTEMS
+
+
+class RunError(VdbvpError):
+    pass
+
+
+def _check(cfg: dict, system) -> None:
+    """Checks the schema cannot express: parameter names and domains."""
+    f, lines = cfg["_file"], cfg["_lines"]
+    names = system.parameter_names
+
+    def fail(where, msg):
+        raise RunError(f"{f}: line {lines.get(where, 1)}: "
+                       f"{'.'.join(map(str, where)).replace('.[', '[')}: {msg}")
+    for k in cfg["fixed"]:
+        if k not in names:
+            fail(("fixed", k), f"unknown parameter {k!r} (parameters: {', '.join(names)})")
+    axes = [cfg["plane"][a]["name"] for a in ("x", "y")]
+    for a, n in zip(("x", "y"), axes):
+        if n not in names:
+            fail(("plane", a, "name"), f"unknown parameter {n!r} (parameters: {', '.join(names)})")
+        if n in cfg["fixed"]:
+            fail(("plane", a, "name"), f"{n} is both fixed and a plane axis")
+        if not cfg["plane"][a]["min"] < cfg["plane"][a]["max"]:
+            fail(("plane", a), "min must be below max")
+    if axes[0] == axes[1]:
+        fail(("plane", "y", "name"), "the two plane axes must differ")
+    rest = [n for n in names if n not in cfg["fixed"] and n not in axes]
+    if rest:
+        fail(("fixed",), f"parameter {rest[0]!r} must be fixed or a plane axis")
+    seen = set()
+    for i, br in enumerate(cfg["branches"]):
+        if br["name"] in seen:
+            fail(("branches", i, "name"), f"branch name {br['name']!r} is used twice")
+        seen.add(br["name"])
+        for k in br["start"]:
+            if k not in axes:
+                fail(("branches", i, "start", k), f"the start gives plane parameters only "
+                     f"({', '.join(axes)}), not {k!r}")
+        for ax in axes:
+            if ax not in br["start"]:
+                fail(("branches", i, "start"), f"the start needs a value for {ax}")
+        if br["locate"]["parameter"] not in axes:
+            fail(("branches", i, "locate", "parameter"), f"locate along a plane parameter "
+                 f"({', '.join(axes)}), not {br['locate']['parameter']!r}")
+        point = dict(cfg["fixed"], **br["start"])
+        for var in system.parameters:
+            if not var.domain.contains(point[var.name]):
+                key = ("branches", i, "start", var.name) if var.name in br["start"] \
+                    else ("fixed", var.name)
+                fail(key, f"{var.name} = {point[var.name]:g} is outside its domain {var.domain}")
+
+
+def _boxes(cfg: dict, system, names) -> dict:
+    """Plane bounds for non-periodic axes (periodic ones wrap instead)."""
+    out = {}
+    for a in ("x", "y"):
+        ax = cfg["plane"][a]
+        var = next(v for v in system.parameters if v.name == ax["name"])
+        if ax["name"] in names and not isinstance(var.domain, Periodic):
+            out[ax["name"]] = (ax["min"], ax["max"])
+    return out
+
+
+def run_branch(cfg: dict, br: dict, system, settings, options, progress=None) -> dict:
+    """Locate the branch's bifurcation from its start point and continue the curve."""
+    axes = [cfg["plane"][a]["name"] for a in ("x", "y")]
+    t0 = time.perf_counter()
+    params = dict(cfg["fixed"], **br["start"])
+    orbit = periodic_orbit(system, params)
+    problem = SignatureProblem(system, orbit.cyclic_signature)
+    lp = br["locate"]["parameter"]
+    other = next(a for a in axes if a != lp)
+    fixed1 = dict(cfg["fixed"], **{other: params[other]})
+    one = Continuation(problem, [lp], fixed1, [], settings, options, _boxes(cfg, system, [lp]))
+    sol = one.bvp.solve(params, orbit)
+    u0 = one.u_of(sol.w, params)
+    one.watch_margins(u0)
+    if br["kind"] == "zero_drift":
+        one.watch("mean_velocity", one.mean_of, "UZ", 0.0, terminal=True)
+    sign = 1 if br["locate"]["direction"] == "up" else -1
+    first = one.run(one.start(sol.w, params, {lp: sign}), progress=progress)
+    hit = first.charts[-1]
+    where = {k: float(v) for k, v in zip(system.parameter_names, one.params_of(hit.u))}
+    want = {"crossing_sliding": "CS", "adding_sliding": "AS", "zero_drift": "UZ"}[br["kind"]]
+    if hit.label != want:
+        raise RunError(f"{cfg['_file']}: branch {br['name']}: the one-parameter run in {lp} from "
+                       f"{br['start']} found no {br['kind']} point; it stopped with "
+                       f"'{first.stop}' at {where}. Move the start or the direction.")
+    cond, split_t = _condition(one, hit, br["kind"])
+    two = Continuation(problem, axes, dict(cfg["fixed"]), [cond], settings, options,
+                       _boxes(cfg, system, axes))
+    w0 = _start_vector(one, two, hit, split_t)
+    two.watch_margins(two.u_of(w0, where))
+    halves = []
+    for d in (-1, +1):
+        start = two.start(w0, where, {axes[0]: d})
+        if br.get("max_steps"):
+            two.atlas.opt = AtlasOptions(**{**two.atlas.opt.__dict__, "max_steps": br["max_steps"]})
+        halves.append(two.run(start, progress=progress))
+    charts = halves[0].charts[::-1] + halves[1].charts[1:]
+    return {"branch": br, "continuation": two, "charts": charts, "halves": halves,
+            "locate": {"stop": first.stop, "point": where, "steps": len(first.charts)},
+            "condition": cond, "signature": problem.signature,
+            "wall_time": time.perf_counter() - t0}
+
+
+def _condition(one: Continuation, hit, kind: str):
+    """Turn the margin that vanished at ``hit`` into a bifurcation condition."""
+    sysm = one.bvp.system
+    name = hit.note                                    # "segK TRIP: condition"
+    seg = int(name.split()[0][3:])
+    margin = one.margins(hit.u)[(seg, name.split(": ", 1)[1])]
+    orbit = one.solution(hit.u).to_orbit(anchored=False)
+    num = sysm.numeric()
+    p = one.params_of(hit.u)
+    n = len(sysm.states)
+    nseg = len(one.problem.triplets)
+    if kind == "crossing_sliding":
+        nxt = seg % nseg + 1
+        y = orbit.segments[nxt - 1].dense(orbit.segments[nxt - 1].t_start)[:n]
+        own = orbit.segments[seg - 1].event
+        cands = [(abs(float(num.event[e](y, p))), e) for e in sysm.events if e != own]
+        val, ev = min(cands)
+        return crossing_sliding(nxt, ev, "start"), None
+    if kind == "adding_sliding":
+        label = name.split(": ", 1)[1]
+        expr = sysm.inside[orbit.segments[seg - 1].mode][label]
+        return adding_sliding(seg, sysm.event_matching(expr)), (seg - 1, margin.t)
+    return zero_drift(), None
+
+
+def _start_vector(one: Continuation, two: Continuation, hit, split_t):
+    if split_t is None:
+        return hit.u[: one.bvp.nw]
+    orbit = one.solution(hit.u).to_orbit(anchored=False)
+    k, t = split_t
+    # guess_from_orbit wants anchored-orbit times; the BVP's own order is used here
+    w = np.zeros(two.bvp.nw)
+    pieces = []
+    for i, s in enumerate(orbit.segments):
+        if i == k:
+            pieces += [(s, s.t_start, t), (s, t, s.t_end)]
+        else:
+            pieces.append((s, s.t_start, s.t_end))
+    n = len(one.bvp.system.states)
+    for i, (m, (s, a, b)) in enumerate(zip(two.bvp.meshes, pieces)):
+        o = two.bvp.offsets[i]
+        w[o: o + m.nvar] = m.pack(lambda tau, s=s, a=a, b=b: s.dense(a + tau * (b - a))[:n])
+        w[o + m.nvar] = b - a
+    return w
+
+
+# ------------------------------------------------------------------ output
+def _rows(res: dict, system) -> list:
+    two = res["continuation"]
+    names = system.parameter_names
+    per = {v.name: v.domain.period for v in system.parameters if isinstance(v.domain, Periodic)}
+    rows = []
+    for step, ch in enumerate(res["charts"]):
+        p = two.params_of(ch.u)
+        row = {}
+        for n, v in zip(names, p):
+            row[n] = float(v % per[n]) if n in per else float(v)
+        row["mean_velocity"] = float(two.mean_of(ch.u))
+        row["label"] = ch.label
+        row["step"] = step
+        rows.append(row)
+    return rows
+
+
+def _csv_text(rows: list) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{v:.15g}" if isinstance(v, float) else v) for k, v in r.items()})
+    return buf.getvalue()
+
+
+def _write_h5(path: Path, results: list, system) -> None:
+    import h5py
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["system"] = system.name
+            f.attrs["parameters"] = ",".join(system.parameter_names)
+            for res in results:
+                two = res["continuation"]
+                g = f.create_group(res["branch"]["name"])
+                g.attrs["signature"] = ",".join(res["signature"])
+                g.attrs["splits"] = ",".join(str(s) for s in two.problem.splits)
+                g.attrs["condition"] = res["condition"].name
+                U = np.array([ch.u for ch in res["charts"]])
+                g.create_dataset("w", data=U[:, : two.bvp.nw])
+                g.create_dataset("params", data=np.array([two.params_of(ch.u)
+                                                          for ch in res["charts"]]))
+                g.create_dataset("labels", data=np.array([ch.label or "-" for ch in res["charts"]],
+                                                         dtype="S8"))
+                for i, m in enumerate(two.bvp.meshes):
+                    g.create_dataset(f"mesh{i}", data=m.mesh)
+                g.attrs["ncol"] = two.bvp.meshes[0].d
+
+
+def _branch_record(res: dict, csv_name: str, rows: list, labels: list) -> dict:
+    two = res["continuation"]
+    br = res["branch"]
+    steps = [h.wall_time / max(1, len(h.charts) - 1) for h in res["halves"]]
+    return {"name": br["name"], "kind": br["kind"], "condition": res["condition"].name,
+            "condition_description": res["condition"].description,
+            "signature": res["signature"],
+            "splits": list(two.problem.splits),
+            "fixed_parameters": dict(two.fixed), "free_parameters": list(two.free),
+            "start": br["start"], "located": res["locate"],
+            "csv": csv_name, "points": len(rows), "special_points": labels,
+            "stopped": [h.stop for h in res["halves"]],
+            "wall_time": res["wall_time"], "time_per_step": float(np.mean(steps))}
+
+
+def run_file(path, out_dir=None, quiet: bool = False) -> dict:
+    cfg = load_run(path)
+    system = SYSTEMS[cfg.get("system", "vds")]()
+    _check(cfg, system)
+    try:
+        settings = Collocation(**{**{"adapt": False}, **cfg.get("collocation", {})})
+        options = AtlasOptions(**cfg.get("atlas", {}))
+    except (TypeError, VdbvpError) as exc:
+        raise RunError(f"{cfg['_file']}: {exc}")
+    out = Path(out_dir or Path("runs") / cfg["problem"])
+    out.mkdir(parents=True, exist_ok=True)
+    bar = _progress(quiet)
+    record = {"problem": cfg["problem"], "title": cfg.get("title", ""), "file": cfg["_file"],
+              "versions": _versions(), "plane": {a: cfg["plane"][a] for a in ("x", "y")},
+              "fixed": cfg["fixed"], "collocation": settings.__dict__,
+              "atlas": options.__dict__, "branches": []}
+    results, lab = [], 0
+    t0 = time.perf_counter()
+    for br in cfg["branches"]:
+        bar.set_description(br["name"])
+        res = run_branch(cfg, br, system, settings, options, progress=lambda *_: bar.update())
+        rows = _rows(res, system)
+        labels = []
+        for row, ch in zip(rows, res["charts"]):
+            if ch.label:
+                lab += 1
+                labels.append({"lab": lab, "type": ch.label, "note": ch.note, "step": row["step"],
+                               **{n: row[n] for n in system.parameter_names},
+                               "mean_velocity": row["mean_velocity"]})
+        csv_name = f"{br['name']}.csv"
+        write_text(out / csv_name, _csv_text(rows))
+        results.append(res)
+        record["branches"].append(_branch_record(res, csv_name, rows, labels))
+        _write_h5(out / f"{cfg['problem']}.h5", results, system)
+        record["wall_time"] = time.perf_counter() - t0
+        write_json(out / "run.json", record)
+    bar.close()
+    from .plot import plot_plane
+    plot_plane(record, out, out / f"{cfg['problem']}.png")
+    record["figure"] = f"{cfg['problem']}.png"
+    write_json(out / "run.json", record)
+    return record
+
+
+def _versions() -> dict:
+    import casadi
+    import scipy
+    return {"vdbvp": __version__, "python": platform.python_version(),
+            "casadi": casadi.__version__, "numpy": np.__version__, "scipy": scipy.__version__}
+
+
+def _progress(quiet: bool):
+    from tqdm import tqdm
+    return tqdm(total=None, unit="step", file=sys.stderr, delay=1.0, disable=quiet,
+                dynamic_ncols=True)
+
+
+def periods_wrap(values: np.ndarray, period: float = 2 * math.pi) -> list:
+    """Split a wrapped periodic coordinate where it jumps (for drawing)."""
+    cuts = np.where(np.abs(np.diff(values)) > period / 2)[0] + 1
+    return np.split(np.arange(len(values)), cuts)
