@@ -244,16 +244,14 @@ class Atlas:
         return min(x - lo, hi - x)
 
     def _closed(self, start: Chart, c: Chart, n: int) -> bool:
+        """Back at the start (periodic coordinates taken modulo their period)?"""
         if n < 8 or not self.m.periodic:
             return False
-        d = 0.0
-        for name, i in self.m.coords.items():
-            dx = c.u[i] - start.u[i]
-            per = self.m.periodic.get(name)
-            if per:
-                dx = (dx + per / 2) % per - per / 2
-            d = max(d, abs(dx))
-        return d < 0.5 * c.h and (c.u - start.u) @ start.t > -1  # back at the start
+        du = c.u - start.u
+        for name, per in self.m.periodic.items():
+            i = self.m.coords[name]
+            du[i] = (du[i] + per / 2) % per - per / 2
+        return bool(np.linalg.norm(du) < 0.5 * c.h)
 
     def _locate(self, cur: Chart, h: float, lab, mo, what):
         """Point on the branch, between cur (s=0) and s=h, where the event function vanishes."""

@@ -141,6 +141,8 @@ def run_branch(cfg: dict, br: dict, system, settings, options, progress=None) ->
 
 def _condition(one: Continuation, hit, kind: str):
     """Turn the margin that vanished at ``hit`` into a bifurcation condition."""
+    if kind == "zero_drift":
+        return zero_drift(), None
     sysm = one.bvp.system
     name = hit.note                                    # "segK TRIP: condition"
     seg = int(name.split()[0][3:])
@@ -161,7 +163,7 @@ def _condition(one: Continuation, hit, kind: str):
         label = name.split(": ", 1)[1]
         expr = sysm.inside[orbit.segments[seg - 1].mode][label]
         return adding_sliding(seg, sysm.event_matching(expr)), (seg - 1, margin.t)
-    return zero_drift(), None
+    raise RunError(f"no condition for kind {kind!r}")
 
 
 def _start_vector(one: Continuation, two: Continuation, hit, split_t):
@@ -311,3 +313,37 @@ def periods_wrap(values: np.ndarray, period: float = 2 * math.pi) -> list:
     """Split a wrapped periodic coordinate where it jumps (for drawing)."""
     cuts = np.where(np.abs(np.diff(values)) > period / 2)[0] + 1
     return np.split(np.arange(len(values)), cuts)
+
+
+def load_solution(h5_path, branch: str, step: int, settings: Collocation | None = None):
+    """A saved point of a run as a BVPSolution (restart, as COCO's ``coll_read_solution``).
+
+    ``step`` is the row of the branch's CSV (labelled points are listed with
+    their step in run.json). The solution can start another continuation, e.g.
+    with another condition: ``Continuation(sol.bvp.problem, ..., meshes=sol.bvp.meshes)``.
+    """
+    import h5py
+
+    from .bvp import BVPSolution, DiscreteBVP
+    from .collocation import SegmentMesh
+    with h5py.File(h5_path, "r") as f:
+        if branch not in f:
+            raise RunError(f"{h5_path}: no branch {branch!r} (branches: {', '.join(f)})")
+        g = f[branch]
+        system = SYSTEMS[f.attrs["system"]]()
+        rows = g["w"].shape[0]
+        if not 0 <= step < rows:
+            raise RunError(f"{h5_path}: branch {branch} has steps 0..{rows - 1}, not {step}")
+        sig = g.attrs["signature"].split(",")
+        splits = [int(s) for s in g.attrs["splits"].split(",") if s]
+        ncol = int(g.attrs["ncol"])
+        meshes = []
+        i = 0
+        while f"mesh{i}" in g:
+            meshes.append(SegmentMesh(len(system.states), g[f"mesh{i}"][()], ncol))
+            i += 1
+        w, p = g["w"][step], g["params"][step]
+    problem = SignatureProblem(system, sig, splits)
+    settings = settings or Collocation(ntst=meshes[0].ntst, ncol=ncol, adapt=False)
+    bvp = DiscreteBVP(problem, settings, meshes)
+    return BVPSolution(bvp, np.asarray(w), np.asarray(p))
