@@ -115,24 +115,24 @@ def crossing_sliding(segment: int, event: str, at: str = "start") -> Condition:
                      build, (), f"{event} = 0 at the {at} of segment {segment}")
 
 
-def adding_sliding(segment: int, event: str) -> Condition:
-    """Interior tangency of ``event`` in (stick) ``segment``: h = 0 and dh/dt = 0 at a cut."""
+def _interior_tangency(kind: str, segment: int, event: str, what: str) -> Condition:
+    """``event`` = 0 and d(event)/dt = 0 at a cut splitting ``segment`` in two."""
     def build(v: View):
         y = v.end(segment, "a")
         return ca.vertcat(v.event(event, y), v.event_rate(event, v.mode(segment), y))
-    return Condition(f"adding_sliding({event} inside segment {segment})", "adding_sliding",
-                     build, (segment - 1,),
-                     f"{event} = 0 and d{event}/dt = 0 at an interior point of segment {segment}")
+    return Condition(f"{kind}({event} inside segment {segment})", kind, build, (segment - 1,),
+                     f"{event} = 0 and d{event}/dt = 0 at an interior point of {what} "
+                     f"segment {segment}")
+
+
+def adding_sliding(segment: int, event: str) -> Condition:
+    """Interior tangency of ``event`` in (stick) ``segment``: h = 0 and dh/dt = 0 at a cut."""
+    return _interior_tangency("adding_sliding", segment, event, "stick")
 
 
 def grazing_sliding(segment: int, event: str = "h") -> Condition:
     """Interior tangency of the switching surface in a slip segment (split there)."""
-    def build(v: View):
-        y = v.end(segment, "a")
-        return ca.vertcat(v.event(event, y), v.event_rate(event, v.mode(segment), y))
-    return Condition(f"grazing_sliding({event} inside segment {segment})", "grazing_sliding",
-                     build, (segment - 1,),
-                     f"{event} = 0 and d{event}/dt = 0 inside slip segment {segment}")
+    return _interior_tangency("grazing_sliding", segment, event, "slip")
 
 
 def switching_sliding(segment: int, event: str = "h") -> Condition:

@@ -1,0 +1,95 @@
+"""The generic atlas on manifolds with known geometry, and restarts from saved points."""
+
+import json
+import math
+import subprocess
+import sys
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from vdbvp.atlas import Atlas, AtlasOptions, Manifold, Monitor
+
+
+def circle(r=1.0):
+    u = ca.SX.sym("u", 2)
+    return Manifold(u, ca.vertcat(u[0] ** 2 + u[1] ** 2 - r ** 2), {"x": 0, "y": 1},
+                    periodic={"x": 100.0})   # a loop check needs a periodic coordinate
+
+
+def test_circle_closes_and_folds():
+    m = circle(1.0)
+    m.monitors.append(Monitor("x=0.5", lambda u: u[0], "UZ", value=0.5))
+    atlas = Atlas(m, AtlasOptions(h0=0.05, h_max=0.2, max_steps=500))
+    start = atlas.initial(np.array([1.0, 0.0]), np.array([0.0, 1.0]))
+    br = atlas.run(start)
+    assert br.stop.startswith("EP") and "closed" in br.stop
+    U = np.array([c.u for c in br.charts])
+    assert np.abs(np.hypot(U[:, 0], U[:, 1]) - 1).max() < 1e-9      # on the circle
+    # a fold in x is where x is extremal (x = -1, and x = 1 where the loop closes);
+    # a fold in y at y = +-1
+    fx = [c.u for c in br.charts if c.label == "FP" and c.note == "x"]
+    fy = [c.u for c in br.charts if c.label == "FP" and c.note == "y"]
+    assert any(abs(u[0] + 1) < 1e-8 and abs(u[1]) < 1e-6 for u in fx), fx
+    assert len(fy) == 2 and sorted(round(u[1]) for u in fy) == [-1, 1]
+    assert all(abs(abs(u[1]) - 1) < 1e-8 for u in fy)
+    uz = [c.u for c in br.charts if c.label == "UZ"]
+    assert len(uz) == 2 and all(abs(u[0] - 0.5) < 1e-9 for u in uz)
+    assert sorted(np.sign([u[1] for u in uz])) == [-1, 1]
+
+
+def test_box_ends_branch():
+    m = circle(2.0)
+    m.boxes["y"] = (-1.0, 1.0)
+    atlas = Atlas(m, AtlasOptions(h0=0.05, h_max=0.2))
+    br = atlas.run(atlas.initial(np.array([2.0, 0.0]), np.array([0.0, 1.0])))
+    end = br.charts[-1]
+    assert end.label == "EP" and abs(end.u[1] - 1.0) < 1e-9
+    assert abs(end.u[0] - math.sqrt(3)) < 1e-9
+
+
+def test_bad_manifold_and_options():
+    u = ca.SX.sym("u", 3)
+    with pytest.raises(Exception, match="n\\+1 unknowns"):
+        Atlas(Manifold(u, ca.vertcat(u[0]), {"a": 0}))
+    with pytest.raises(Exception, match="h_min"):
+        AtlasOptions(h0=1.0, h_max=0.5)
+
+
+def test_restart_from_saved_point(tmp_path):
+    run = tmp_path / "mini.yaml"
+    run.write_text("""
+problem: mini
+fixed: {alpha: 0.456}
+plane:
+  x: {name: phi, min: 0, max: 2*pi}
+  y: {name: eps, min: 0.001, max: 0.999}
+branches:
+  - name: cs1
+    max_steps: 15
+    kind: crossing_sliding
+    start: {phi: 2*pi/3, eps: 0.6}
+    locate: {parameter: eps, direction: up}
+""")
+    r = subprocess.run([sys.executable, "-m", "vdbvp.cli", "run", str(run), "--out",
+                        str(tmp_path / "out"), "--quiet"], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    rec = json.loads((tmp_path / "out" / "run.json").read_text())
+    br = rec["branches"][0]
+    assert br["signature"] == ["I1", "I3", "I4"] and br["points"] > 10
+    from vdbvp.runs import load_solution
+    step = br["points"] // 3
+    sol = load_solution(tmp_path / "out" / "mini.h5", "cs1", step)
+    assert np.abs(np.asarray(sol.bvp.F(sol.w, sol.p))).max() < 1e-9
+    # the restarted point re-solves in place (warm start) and still satisfies cs1: h_b at
+    # the start of the backward slip is zero
+    again = sol.bvp.solve(sol.params, sol)
+    orbit = again.to_orbit(anchored=False)
+    t_star = orbit.segments[2].t_start
+    p = again.params
+    h_b = math.sin(t_star) + p["eps"] * (1 + p["alpha"] * math.sin(t_star + p["phi"]))
+    assert abs(h_b) < 1e-8
+    with pytest.raises(Exception, match="no branch"):
+        load_solution(tmp_path / "out" / "mini.h5", "nope", 0)
