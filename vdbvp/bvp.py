@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .collocation import Collocation, SegmentMesh
-from .errors import ParameterError, SignatureError
+from .errors import ParameterError, SignatureError, SolverError
 from .model import HybridSystem
 from .orbit import Orbit, Segment, anchor
 from .signature import check_signature
@@ -225,6 +225,15 @@ class DiscreteBVP:
         w, stats = solve_square(self._solver, self.F, w0, p, residual_tol, self.equation_name,
                                 what=f"signature {{{', '.join(self.problem.signature)}}} at "
                                      f"{self.param_dict(p)}", J=self.J)
+        T = self.durations(w)
+        if np.any(T < 0):
+            i = int(np.argmin(T))
+            raise SolverError(f"signature {{{', '.join(self.problem.signature)}}}: IPOPT converged "
+                              f"to a solution with duration {T[i]:.3g} < 0 in segment "
+                              f"{self.problem.pieces[i][1]} ({self.problem.pieces[i][0].name}), which "
+                              "is no orbit; start from a guess of this signature (IPOPT status "
+                              f"{stats['ipopt_status']}, largest residual {stats['residual']:.3g})",
+                              None, stats)
         return BVPSolution(self, w, p, stats)
 
     def parameter_values(self, params) -> np.ndarray:

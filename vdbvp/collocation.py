@@ -50,6 +50,41 @@ class Collocation:
             raise VdbvpError("Collocation: max_ntst must be >= ntst")
 
 
+def gauss_coefficients(d: int):
+    """Gauss-Legendre points on [0, 1] and the collocation matrices, to rounding.
+
+    Nodes c = (0, tau_1..tau_d) of the interval polynomial. Returns tau,
+    C[r, j] = L_r'(tau_j), D[r] = L_r(1), B[j] = Gauss weight of tau_j.
+    (casadi.collocation_coeff loses up to 1e-11 at NCOL = 7, enough to spoil
+    the 2*NCOL convergence of fine meshes, so they are built here.)
+    """
+    ld = np.longdouble                       # 80-bit where the platform has it
+    x = np.polynomial.legendre.leggauss(d)[0].astype(ld)
+    for _ in range(3):                       # Newton on P_d polishes the roots
+        p0, p1 = np.ones_like(x), x.copy()
+        for k in range(2, d + 1):
+            p0, p1 = p1, ((2 * k - 1) * x * p1 - (k - 1) * p0) / k
+        dp = d * (x * p1 - p0) / (x * x - 1)
+        x = x - p1 / dp
+    B = 1 / ((1 - x * x) * dp * dp)          # Gauss weights on [0, 1]
+    tau = (x + 1) / 2
+    c = np.concatenate([[ld(0)], tau])
+    n = len(c)
+    bw = np.array([1 / np.prod([c[r] - c[m] for m in range(n) if m != r]) for r in range(n)])
+    # barycentric differentiation matrix: Dm[i, r] = L_r'(c_i)
+    Dm = np.zeros((n, n), dtype=ld)
+    for i in range(n):
+        for r in range(n):
+            if i != r:
+                Dm[i, r] = (bw[r] / bw[i]) / (c[i] - c[r])
+        Dm[i, i] = -Dm[i].sum()
+    C = Dm[1:, :].T
+    D = np.array([np.prod([(1 - c[m]) / (c[r] - c[m]) for m in range(n) if m != r])
+                  for r in range(n)])
+    tau, C, D, B = (np.asarray(a, dtype=float) for a in (tau, C, D, B))
+    return tau, C, D, B
+
+
 class SegmentMesh:
     """Collocation of one segment on a fixed mesh of [0, 1]."""
 
@@ -60,9 +95,7 @@ class SegmentMesh:
             raise VdbvpError("a segment mesh must increase strictly from 0 to 1")
         self.ntst = len(self.mesh) - 1
         self.h = np.diff(self.mesh)
-        self.tau = np.array(ca.collocation_points(ncol, "legendre"))
-        C, D, B = ca.collocation_coeff(list(self.tau))
-        self.C, self.D, self.B = np.array(C), np.array(D).ravel(), np.array(B).ravel()
+        self.tau, self.C, self.D, self.B = gauss_coefficients(ncol)
         self.c = np.concatenate([[0.0], self.tau])        # local nodes of an interval
         self.nvar = n * self.ntst * (ncol + 1)
 
