@@ -67,8 +67,7 @@ def main(out=ROOT / "docs" / "convergence.png"):
     for ax in axes[:, 0]:
         ax.set_ylabel("max error vs closed form\n(durations, end states, integral of v)")
     fig.suptitle("Gauss-Legendre collocation of the VDS: error vs NTST (dashed: h^(2 NCOL));\n"
-                 "the floor near 1e-12 that rises with NTST comes from CasADi's inexact "
-                 "collocation coefficients", fontsize=10)
+                 "the floor at 1e-14..1e-12 is rounding and the solver tolerance", fontsize=10)
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     print(f"wrote {out}")

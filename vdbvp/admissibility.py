@@ -6,9 +6,9 @@ when every margin below is positive:
 
 * ``duration``: each segment has positive length;
 * the mode's ``inside`` conditions (e.g. v > 0 in forward slip, |sin t| <=
-  eps f_n in stick) at interior local minima and at end points where they are
-  not active (an end point lying on the condition's own surface is where the
-  segment starts or stops, so it is judged by the two margins that follow);
+  eps f_n in stick) at interior local minima (and at the artificial t = 0
+  cut of an anchored orbit); a physical segment end is judged by the two
+  margins that follow, so a zero is not counted twice;
 * ``transversal``: each physical event is crossed in its direction, i.e.
   direction * dh/dt > 0 at the segment's end;
 * ``guard``: the mode entered at each boundary is the one the transition
@@ -73,7 +73,9 @@ def admissibility(orbit: Orbit, samples: int = 48, tol: float = 1e-9,
     n = len(sysm.states)
     segs = orbit.segments
     margins = []
+    wraps = [bool(sysm.wrap) and (s.event, s.reset) == sysm.wrap for s in segs]
     for i, seg in enumerate(segs, start=1):
+        wrap_end, wrap_start = wraps[i - 1], wraps[i - 2]
         margins.append(Margin(i, seg.triplet, "duration", seg.duration, seg.t_start))
         fn = num.inside.get(seg.mode)
         if fn is not None and seg.duration > 0:
@@ -86,8 +88,11 @@ def admissibility(orbit: Orbit, samples: int = 48, tol: float = 1e-9,
             ts = seg.t_start + x * seg.duration
             vals = np.array([cond(t) for t in ts])
             for j, label in enumerate(labels):
-                cands = [(vals[0, j], ts[0]), (vals[-1, j], ts[-1])]
-                cands = [(v, t) for v, t in cands if abs(v) > active_tol]
+                # end values count only at the artificial wrap cut: a physical
+                # boundary is judged by the guard and transversality margins
+                cands = [(v, t) for v, t, cut in ((vals[0, j], ts[0], wrap_start),
+                                                  (vals[-1, j], ts[-1], wrap_end))
+                         if cut and abs(v) > active_tol]
                 for q in range(1, samples - 1):
                     if vals[q, j] <= vals[q - 1, j] and vals[q, j] <= vals[q + 1, j]:
                         r = minimize_scalar(lambda t: cond(t)[j], bounds=(ts[q - 1], ts[q + 1]),

@@ -16,9 +16,9 @@ Bernardo et al. 2008, ch. 8), written for a friction (stick) sliding mode:
 * grazing-sliding: inside a slip segment the orbit reaches v = 0 tangentially
   (v = 0, dv/dt = 0) at the boundary of the stick region, so a stick phase of
   zero length is born;
-* switching-sliding: a stick phase ends at a boundary point of the stick
-  region where the leaving slip is itself tangent to the switching surface
-  in the other direction.
+* switching-sliding: the orbit reaches v = 0 just where the stick region
+  begins (an entrance boundary point): a vanishing excursion into the
+  opposite slip precedes the stick phase.
 * zero drift: the mean of a quadrature (v for the VDS, eq. 19) is a value.
 * user: any callable of the view.
 
@@ -135,19 +135,20 @@ def grazing_sliding(segment: int, event: str = "h") -> Condition:
     return _interior_tangency("grazing_sliding", segment, event, "slip")
 
 
-def switching_sliding(segment: int, event: str = "h") -> Condition:
-    """The slip leaving stick ``segment`` starts tangent to the surface ``event`` to
-    second order: d^2 h/dt^2 = 0 at the start of the next segment."""
-    def build(v: View):
-        s = v.system
-        nxt = segment % len(v.bvp.problem.triplets) + 1
-        mode = v.mode(nxt)
-        h = s.events[event]
-        d1 = ca.jtimes(h, s.y, s.modes[mode])
-        d2 = ca.jtimes(d1, s.y, s.modes[mode])
-        return ca.substitute(d2, s.y, v.start(nxt))
-    return Condition(f"switching_sliding(after segment {segment})", "switching_sliding", build, (),
-                     f"d2{event}/dt2 = 0 where segment {segment} hands over")
+def switching_sliding(segment: int, event: str, at: str = "start") -> Condition:
+    """Same equation as :func:`crossing_sliding`, at an *entrance* of the stick region.
+
+    In the VDS both happen where a slip reaches v = 0 exactly on a boundary
+    h = 0 of the stick region. They differ in an inequality: at crossing-
+    sliding the stick region is being left there (the crossing is followed by
+    the opposite slip, or a vanishing stick), at switching-sliding it is being
+    entered (the orbit makes a vanishing excursion into the opposite slip and
+    then sticks). Where the rate dh/dt at the point passes through zero the two
+    curves meet an adding-sliding curve (a codimension-two point).
+    """
+    c = crossing_sliding(segment, event, at)
+    return Condition(c.name.replace("crossing", "switching"), "switching_sliding", c.build, (),
+                     c.description + " (entering the stick region)")
 
 
 def zero_drift(quadrature: str | None = None, value: float = 0.0) -> Condition:

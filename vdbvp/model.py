@@ -261,6 +261,22 @@ class HybridSystem:
                 return name
         raise ModelError(f"{self.name}: no event equals {expr}")
 
+    def sliding_side(self, event: str) -> tuple[str, int] | None:
+        """(mode, sign) of the sliding mode bounded by ``event``: the mode's inside
+        condition is sign * event (stick: -h_f and +h_b for the VDS)."""
+        rng = np.random.default_rng(1)
+        pts = [(rng.uniform(-1, 1, self.y.numel()), rng.uniform(0.1, 0.9, self.p.numel()))
+               for _ in range(3)]
+        g = ca.Function("g", [self.y, self.p], [self.events[event]])
+        for mode, conds in self.inside.items():
+            for expr in conds.values():
+                f = ca.Function("f", [self.y, self.p], [expr])
+                for sign in (1, -1):
+                    if all(abs(float(f(y, p)) - sign * float(g(y, p))) < 1e-12 and
+                           abs(float(g(y, p))) > 1e-9 for y, p in pts):
+                        return mode, sign
+        return None
+
     # ---- parameters
     def parameter_vector(self, values: dict) -> np.ndarray:
         """Validate a ``{name: value}`` dict and return it in declaration order."""

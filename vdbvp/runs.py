@@ -24,7 +24,7 @@ from . import __version__
 from .atlas import AtlasOptions
 from .bvp import SignatureProblem
 from .collocation import Collocation
-from .conditions import adding_sliding, crossing_sliding, zero_drift
+from .conditions import adding_sliding, crossing_sliding, switching_sliding, zero_drift
 from .continuation import Continuation, margin_kind
 from .errors import VdbvpError
 from .io import atomic_path, write_json, write_text
@@ -116,7 +116,8 @@ def run_branch(cfg: dict, br: dict, system, settings, options, progress=None) ->
     first = one.run(one.start(sol.w, params, {lp: sign}), progress=progress)
     hit = first.charts[-1]
     where = {k: float(v) for k, v in zip(system.parameter_names, one.params_of(hit.u))}
-    want = {"crossing_sliding": "CS", "adding_sliding": "AS", "zero_drift": "UZ"}[br["kind"]]
+    want = {"crossing_sliding": "CS", "switching_sliding": "CS", "adding_sliding": "AS",
+            "zero_drift": "UZ"}[br["kind"]]
     if hit.label != want:
         raise RunError(f"{cfg['_file']}: branch {br['name']}: the one-parameter run in {lp} from "
                        f"{br['start']} found no {br['kind']} point; it stopped with "
@@ -126,6 +127,8 @@ def run_branch(cfg: dict, br: dict, system, settings, options, progress=None) ->
                        _boxes(cfg, system, axes))
     w0 = _start_vector(one, two, hit, split_t)
     two.watch_margins(two.u_of(w0, where))
+    if cond.kind in ("crossing_sliding", "switching_sliding"):
+        _watch_rate(two, cond)
     halves = []
     for d in (-1, +1):
         start = two.start(w0, where, {axes[0]: d})
@@ -152,18 +155,48 @@ def _condition(one: Continuation, hit, kind: str):
     p = one.params_of(hit.u)
     n = len(sysm.states)
     nseg = len(one.problem.triplets)
-    if kind == "crossing_sliding":
+    if kind in ("crossing_sliding", "switching_sliding"):
         nxt = seg % nseg + 1
         y = orbit.segments[nxt - 1].dense(orbit.segments[nxt - 1].t_start)[:n]
         own = orbit.segments[seg - 1].event
         cands = [(abs(float(num.event[e](y, p))), e) for e in sysm.events if e != own]
         val, ev = min(cands)
-        return crossing_sliding(nxt, ev, "start"), None
+        found = "switching_sliding" if entrance_rate(sysm, ev, orbit.segments[nxt - 1].mode,
+                                                     y, p) > 0 else "crossing_sliding"
+        if found != kind:
+            raise RunError(f"branch located a {found.replace('_', '-')} point ({name}, where "
+                           f"{ev} = 0 at the start of segment {nxt}), not {kind}; set kind: "
+                           f"{found} or move the start")
+        make = crossing_sliding if kind == "crossing_sliding" else switching_sliding
+        return make(nxt, ev, "start"), None
     if kind == "adding_sliding":
         label = name.split(": ", 1)[1]
         expr = sysm.inside[orbit.segments[seg - 1].mode][label]
         return adding_sliding(seg, sysm.event_matching(expr)), (seg - 1, margin.t)
     raise RunError(f"no condition for kind {kind!r}")
+
+
+def entrance_rate(sysm, event: str, mode: str, y, p) -> float:
+    """d/dt of the sliding region's inside condition bounded by ``event`` along
+    ``mode``: > 0 where the orbit meets the boundary at an entrance of the stick
+    region (switching-sliding), < 0 at an exit (crossing-sliding)."""
+    side = sysm.sliding_side(event)
+    sign = side[1] if side else 1
+    return sign * float(sysm.numeric().event_rate(event, mode)(y, p))
+
+
+def _watch_rate(two: Continuation, cond) -> None:
+    """Stop a crossing/switching curve where it turns into the other kind (codim 2)."""
+    sysm = two.bvp.system
+    seg = int(cond.name.split("segment ")[1].rstrip(")"))
+    ev = cond.name.split("(")[1].split()[0]
+
+    def rate(u):
+        orbit = two.solution(u).to_orbit(anchored=False)
+        s = orbit.segments[seg - 1]
+        y = s.dense(s.t_start)[: len(sysm.states)]
+        return entrance_rate(sysm, ev, s.mode, y, two.params_of(u))
+    two.watch(f"d{ev}/dt at the start of segment {seg}", rate, "C2", terminal=True)
 
 
 def _start_vector(one: Continuation, two: Continuation, hit, split_t):
