@@ -82,7 +82,7 @@ def admissibility(orbit: Orbit, samples: int = 48, tol: float = 1e-9,
             labels = list(sysm.inside[seg.mode])
 
             def cond(t, fn=fn, seg=seg):
-                return np.asarray(fn(seg.dense(t)[:n], p)).ravel()
+                return np.asarray(fn(seg.states(t)[:n], p)).ravel()
             # Chebyshev-spaced samples resolve the segment ends, where minima sit
             x = 0.5 * (1 - np.cos(np.linspace(0, np.pi, samples)))
             ts = seg.t_start + x * seg.duration
@@ -125,3 +125,136 @@ def _guard_margin(num, rules, target: str, y, p) -> float:
             return float(min(m, lowest(rule)))
         m = min(m, -lowest(rule))
     return -np.inf
+
+
+class NodeMargins:
+    """The margins of :func:`admissibility` for a DiscreteBVP, from one CasADi call.
+
+    Inside conditions are evaluated at every collocation node; an interior
+    local minimum is refined by the parabola through its node and neighbours.
+    Cheap enough to monitor at every continuation step. Segments are numbered
+    as in the signature (the two parts of a split segment are one segment).
+    """
+
+    def __init__(self, bvp):
+        import casadi as ca
+        sysm, prob = bvp.system, bvp.problem
+        self.bvp, self.sysm = bvp, sysm
+        num = sysm.numeric()
+        y, p = sysm.y, sysm.p
+        w = bvp.w_sym
+        outs, self.layout = [], []
+        pos = [0]                                     # flat index of the next output
+
+        def put(expr):
+            expr = ca.SX(expr)
+            outs.append(expr)
+            pos[0] += expr.numel()
+            return pos[0] - expr.numel()
+        pieces_of = {}
+        for i, (trip, lab, _) in enumerate(prob.pieces):
+            pieces_of.setdefault(int(lab[3:].rstrip("ab")), []).append(i)
+        self.segments = sorted(pieces_of)
+        for k in self.segments:
+            idx = pieces_of[k]
+            trip = prob.pieces[idx[0]][0]
+            rec = {"k": k, "trip": trip, "pieces": idx}
+            T = sum(bvp.duration_expr(i) for i in idx)
+            rec["T"] = put(T)
+            fn = num.inside.get(trip.mode)
+            if fn is not None:
+                cols, taus = [], []
+                t_off = 0
+                for i in idx:
+                    m = bvp.meshes[i]
+                    ws, Ti = bvp.segment_unknowns(w, i)
+                    for kk, Z in m.intervals(ws):
+                        for r in range(m.d + 1):
+                            cols.append(fn(Z[:, r], p))
+                            taus.append((i, m.mesh[kk] + m.h[kk] * m.c[r]))
+                    cols.append(fn(m.end(ws), p))
+                    taus.append((i, 1.0))
+                first = put(cols[0])
+                for col in cols[1:]:
+                    put(col)
+                rec["inside"] = (first, len(cols), list(sysm.inside[trip.mode]))
+                rec["taus"] = taus
+            y_end = bvp.end_expr(idx[-1])
+            if not (sysm.wrap and (trip.event, trip.reset) == sysm.wrap):
+                tr = sysm.transitions[(trip.mode, trip.event)]
+                rate = ca.jtimes(sysm.events[trip.event], y, sysm.modes[trip.mode])
+                rec["transversal"] = put(tr.direction * ca.substitute(rate, y, y_end))
+                y_new = ca.substitute(sysm.resets[tr.reset], y, y_end)
+                nxt = prob.triplets[k % len(prob.triplets)]
+                guards = []
+                for rule in tr.rules:
+                    if rule.guards:
+                        g = ca.substitute(ca.vertcat(*rule.guards), y, y_new)
+                        guards.append((rule.mode, put(g), g.numel()))
+                    else:
+                        guards.append((rule.mode, None, 0))
+                rec["guards"] = (nxt.mode, guards, tr)
+            self.layout.append(rec)
+        self.fn = ca.Function("margins", [w, p], [ca.vertcat(*outs)])
+
+    def __call__(self, w, p) -> dict:
+        v = np.asarray(self.fn(w, p)).ravel()
+        bvp = self.bvp
+        out = {}
+        starts = {}
+        t = float(w[bvp.offsets[0] + bvp.k_phase]) if bvp.k_phase is not None else 0.0
+        for i in range(len(bvp.meshes)):       # physical start time of every piece
+            starts[i] = t
+            t += float(bvp.segment_unknowns(w, i)[1])
+        for rec in self.layout:
+            k, trip = rec["k"], rec["trip"]
+            t0 = starts[rec["pieces"][0]]
+            out[(k, "duration")] = Margin(k, trip.name, "duration", v[rec["T"]], t0)
+            if "inside" in rec:
+                o, ncols, labels = rec["inside"]
+                nl = len(labels)
+                vals = v[o: o + ncols * nl].reshape(ncols, nl)
+                ts = np.array([starts[i] + tau * float(bvp.segment_unknowns(w, i)[1])
+                               for i, tau in rec["taus"]])
+                order = np.argsort(ts, kind="stable")
+                ts, vals = ts[order], vals[order]
+                keep = np.concatenate([[True], np.diff(ts) > 0])   # a cut repeats its time
+                ts, vals = ts[keep], vals[keep]
+                for j, label in enumerate(labels):
+                    best = None
+                    c = vals[:, j]
+                    for q in range(1, len(c) - 1):
+                        if c[q] <= c[q - 1] and c[q] <= c[q + 1]:
+                            vq, tq = _parabola_min(ts[q - 1: q + 2], c[q - 1: q + 2])
+                            if best is None or vq < best[0]:
+                                best = (vq, tq)
+                    if best is not None:
+                        out[(k, label)] = Margin(k, trip.name, label, float(best[0]), float(best[1]))
+            if "transversal" in rec:
+                t1 = starts[rec["pieces"][-1]] + float(bvp.segment_unknowns(w, rec["pieces"][-1])[1])
+                out[(k, f"transversal {trip.event}")] = Margin(
+                    k, trip.name, f"transversal {trip.event}", v[rec["transversal"]], t1)
+                target, guards, tr = rec["guards"]
+                m = np.inf
+                for mode, o, ng in guards:
+                    low = v[o: o + ng].min() if o is not None else np.inf
+                    if mode == target:
+                        m = min(m, low)
+                        break
+                    m = min(m, -low)
+                else:
+                    m = -np.inf
+                label = f"guard: {trip.mode} -> {target}"
+                out[(k, label)] = Margin(k, trip.name, label, float(m), t1)
+        return out
+
+
+def _parabola_min(ts, vs):
+    """Minimum of the parabola through three points (the middle one lowest)."""
+    (t0, t1, t2), (v0, v1, v2) = ts, vs
+    d1, d2 = (v1 - v0) / (t1 - t0), (v2 - v1) / (t2 - t1)
+    a = (d2 - d1) / (t2 - t0)
+    if not a > 0:
+        return v1, t1
+    tm = min(max(0.5 * (t0 + t1) - d1 / (2 * a), t0), t2)
+    return v0 + d1 * (tm - t0) + a * (tm - t0) * (tm - t1), tm

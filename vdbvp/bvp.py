@@ -347,6 +347,9 @@ class _Joined:
         self.a, self.t_cut, self.b, self.n = a, t_cut, b, n
         self.offset = np.asarray(a(t_cut))[n:]
 
+    def states(self, t: float) -> np.ndarray:
+        return (self.a if t <= self.t_cut else self.b).states(t)
+
     def __call__(self, t: float) -> np.ndarray:
         if t <= self.t_cut:
             return self.a(t)
@@ -373,6 +376,11 @@ class _CollocationDense:
             return np.zeros(len(self.quads))
         vals = [[float(q(self.poly(a + (b - a) * x), self.p)) for q in self.quads] for x in self.gx]
         return self.T * (b - a) * (self.gw @ np.array(vals))
+
+    def states(self, t: float) -> np.ndarray:
+        """States only (no quadrature work): what margins and plots need."""
+        tau = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 0.0
+        return self.poly(tau)
 
     def __call__(self, t: float) -> np.ndarray:
         tau = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 0.0

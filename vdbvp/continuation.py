@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .admissibility import admissibility
+from .admissibility import NodeMargins
 from .atlas import Atlas, AtlasOptions, Branch, Chart, Manifold, Monitor
 from .bvp import BVPSolution, SignatureProblem, discretize
 from .collocation import Collocation
@@ -97,6 +97,7 @@ class Continuation:
         periodic = {n: v.domain.period for v in sysm.parameters for n in [v.name]
                     if isinstance(v.domain, Periodic) and n in self.free}
         self._cache = {}
+        self._node_margins = NodeMargins(bvp)
         monitors = []
         self.manifold = Manifold(u, F, coords, dict(self.boxes), periodic, monitors, describe)
         self.atlas = Atlas(self.manifold, self.options)
@@ -120,10 +121,10 @@ class Continuation:
         return np.concatenate([w, [params[k] for k in self.free]])
 
     def margins(self, u: np.ndarray) -> dict:
+        """Admissibility margins keyed by (segment, condition), from collocation nodes."""
         key = u.tobytes()
         if key not in self._cache:
-            adm = admissibility(self.solution(u).to_orbit(anchored=False), samples=24)
-            self._cache = {key: {(m.segment, m.condition): m for m in adm.margins}}
+            self._cache = {key: self._node_margins(u[: self.bvp.nw], self.params_of(u))}
         return self._cache[key]
 
     def watch_margins(self, u0: np.ndarray, held_tol: float = 1e-6) -> None:

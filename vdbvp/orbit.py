@@ -28,6 +28,11 @@ class Segment:
     dense: Callable = field(repr=False)
     triplet: str | None = None
 
+    def states(self, t: float) -> np.ndarray:
+        """States at t (without quadratures where the dense output can skip them)."""
+        fast = getattr(self.dense, "states", None)
+        return np.asarray(fast(t)) if fast is not None else np.asarray(self.dense(t))
+
     @property
     def duration(self) -> float:
         return self.t_end - self.t_start
@@ -144,6 +149,13 @@ def _shifted(seg: Segment, shift: float, k: int, t0: float, t1: float, triplet, 
         z = np.array(fn(t + shift), float)
         z[k] -= shift
         return z
+    fast = getattr(seg.dense, "states", None)
+    if fast is not None:
+        def states(t):
+            z = np.array(fast(t + shift), float)
+            z[k] -= shift
+            return z
+        dense.states = states
     return Segment(seg.mode, t0 - shift, t1 - shift, event, reset, dense, triplet)
 
 

@@ -83,7 +83,8 @@ def plot_plane(record: dict, out_dir, path) -> None:
         for r in sp:
             ax.plot(float(r[xn]), float(r[yn]), "o", ms=3.5, color=color)
         m = len(x) // 2
-        ax.annotate(br["name"], (x[m], y[m]), textcoords="offset points", xytext=(4, 4),
+        where = (br["label_at"]["x"], br["label_at"]["y"]) if br.get("label_at") else (x[m], y[m])
+        ax.annotate(br["name"], where, textcoords="offset points", xytext=(4, 4),
                     color=color, fontsize=10, fontweight="bold")
     ax.set_xlim(plane["x"]["min"], plane["x"]["max"])
     ax.set_ylim(plane["y"]["min"], plane["y"]["max"])

@@ -74,6 +74,10 @@ def _check(cfg: dict, system) -> None:
         for ax in axes:
             if ax not in br["start"]:
                 fail(("branches", i, "start"), f"the start needs a value for {ax}")
+        for k in br.get("user_values", {}):
+            if k not in axes and k != "mean_velocity":
+                fail(("branches", i, "user_values", k), f"user values are for {', '.join(axes)} "
+                     f"or mean_velocity, not {k!r}")
         if br["locate"]["parameter"] not in axes:
             fail(("branches", i, "locate", "parameter"), f"locate along a plane parameter "
                  f"({', '.join(axes)}), not {br['locate']['parameter']!r}")
@@ -124,11 +128,17 @@ def run_branch(cfg: dict, br: dict, system, settings, options, progress=None) ->
                        f"'{first.stop}' at {where}. Move the start or the direction.")
     cond, split_t = _condition(one, hit, br["kind"])
     two = Continuation(problem, axes, dict(cfg["fixed"]), [cond], settings, options,
-                       _boxes(cfg, system, axes))
+                       _boxes(cfg, system, axes),
+                       stop_on_inadmissible=br.get("on_inadmissible", "stop") == "stop")
     w0 = _start_vector(one, two, hit, split_t)
     two.watch_margins(two.u_of(w0, where))
     if cond.kind in ("crossing_sliding", "switching_sliding"):
         _watch_rate(two, cond)
+    for name, values in br.get("user_values", {}).items():
+        fn = two.mean_of if name == "mean_velocity" else \
+            (lambda u, i=two.manifold.coords[name]: float(u[i]))
+        for v in values:
+            two.watch(f"{name} = {v:g}", fn, "UZ", v, terminal=False)
     halves = []
     for d in (-1, +1):
         start = two.start(w0, where, {axes[0]: d})
@@ -187,16 +197,18 @@ def entrance_rate(sysm, event: str, mode: str, y, p) -> float:
 
 def _watch_rate(two: Continuation, cond) -> None:
     """Stop a crossing/switching curve where it turns into the other kind (codim 2)."""
-    sysm = two.bvp.system
+    import casadi as ca
+    sysm, bvp = two.bvp.system, two.bvp
     seg = int(cond.name.split("segment ")[1].rstrip(")"))
     ev = cond.name.split("(")[1].split()[0]
-
-    def rate(u):
-        orbit = two.solution(u).to_orbit(anchored=False)
-        s = orbit.segments[seg - 1]
-        y = s.dense(s.t_start)[: len(sysm.states)]
-        return entrance_rate(sysm, ev, s.mode, y, two.params_of(u))
-    two.watch(f"d{ev}/dt at the start of segment {seg}", rate, "C2", terminal=True)
+    piece = two.problem.piece_index(seg - 1)
+    mode = two.problem.pieces[piece][0].mode
+    side = sysm.sliding_side(ev)
+    rate = (side[1] if side else 1) * ca.jtimes(sysm.events[ev], sysm.y, sysm.modes[mode])
+    expr = ca.substitute(rate, sysm.y, bvp.start_expr(piece))
+    f = ca.Function("rate", [bvp.w_sym, bvp.p_sym], [expr])
+    two.watch(f"d{ev}/dt at the start of segment {seg}",
+              lambda u: float(f(u[: bvp.nw], two.params_of(u))), "C2", terminal=True)
 
 
 def _start_vector(one: Continuation, two: Continuation, hit, split_t):
@@ -282,7 +294,8 @@ def _branch_record(res: dict, csv_name: str, rows: list, labels: list) -> dict:
             "start": br["start"], "located": res["locate"],
             "csv": csv_name, "points": len(rows), "special_points": labels,
             "stopped": [h.stop for h in res["halves"]],
-            "wall_time": res["wall_time"], "time_per_step": float(np.mean(steps))}
+            "wall_time": res["wall_time"], "time_per_step": float(np.mean(steps)),
+            "label_at": br.get("label")}
 
 
 def run_file(path, out_dir=None, quiet: bool = False) -> dict:

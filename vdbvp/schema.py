@@ -45,6 +45,10 @@ _BRANCH = {"type": "object", "additionalProperties": False,
                           "properties": {"parameter": {"type": "string"},
                                          "direction": {"enum": ["up", "down"]}}},
                "max_steps": {"type": "integer", "minimum": 1},
+               "user_values": {"type": "object",
+                               "additionalProperties": {"type": "array", "items": NUMBER,
+                                                        "minItems": 1}},
+               "on_inadmissible": {"enum": ["stop", "continue"]},
                "label": {"type": "object", "additionalProperties": False,
                          "properties": {"x": NUMBER, "y": NUMBER}}}}
 
@@ -135,6 +139,9 @@ def _numbers(data: dict, path: Path, lines: dict) -> dict:
             data["plane"][ax][k] = num(data["plane"][ax][k], ("plane", ax, k))
     for i, br in enumerate(data["branches"]):
         br["start"] = {k: num(v, ("branches", i, "start", k)) for k, v in br["start"].items()}
+        if "user_values" in br:
+            br["user_values"] = {k: [num(x, ("branches", i, "user_values", k)) for x in v]
+                                 for k, v in br["user_values"].items()}
         if "label" in br:
             br["label"] = {k: num(v, ("branches", i, "label", k)) for k, v in br["label"].items()}
     data["_lines"] = lines
