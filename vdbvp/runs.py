@@ -29,7 +29,7 @@ from .continuation import Continuation, margin_kind
 from .errors import VdbvpError
 from .io import atomic_path, write_json, write_text
 from .model import Periodic
-from .schema import load_run
+from .schema import _where, load_run
 from .simulate import periodic_orbit
 from .systems import SYSTEMS
 
@@ -44,8 +44,7 @@ def _check(cfg: dict, system) -> None:
     names = system.parameter_names
 
     def fail(where, msg):
-        raise RunError(f"{f}: line {lines.get(where, 1)}: "
-                       f"{'.'.join(map(str, where)).replace('.[', '[')}: {msg}")
+        raise RunError(f"{f}: line {lines.get(where, 1)}: {_where(where)}: {msg}")
     for k in cfg["fixed"]:
         if k not in names:
             fail(("fixed", k), f"unknown parameter {k!r} (parameters: {', '.join(names)})")

@@ -99,9 +99,17 @@ def load_run(path: str | Path) -> dict:
         node = yaml.compose(text)
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f" line {mark.line + 1}" if mark else ""
-        raise VdbvpError(f"{path}:{line}: not valid YAML ({getattr(exc, 'problem', exc)})")
+        # the construct left open (context) is where the mistake usually is
+        ctx, mark = getattr(exc, "context_mark", None), getattr(exc, "problem_mark", None)
+        if "flow" not in (getattr(exc, "context", None) or ""):
+            ctx = None                   # a block context starts far above the mistake
+        where = ctx or mark
+        line = f" line {where.line + 1}:" if where else ""
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        if ctx is not None and getattr(exc, "context", None):
+            what = f"{exc.context} opened here: {what}" + \
+                (f" at line {mark.line + 1}" if mark else "")
+        raise VdbvpError(f"{path}:{line} not valid YAML ({what})")
     if not isinstance(data, dict):
         raise VdbvpError(f"{path}: a run file is a mapping with keys problem, fixed, plane, branches")
     lines = _lines(node) if node is not None else {}

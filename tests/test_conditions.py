@@ -1,0 +1,75 @@
+"""Conditions through the Python API: a user condition, and inconsistent set-ups."""
+
+import math
+
+import numpy as np
+import pytest
+
+import oracle
+from vdbvp import conditions as C
+from vdbvp.atlas import AtlasOptions
+from vdbvp.bvp import SignatureProblem
+from vdbvp.collocation import Collocation
+from vdbvp.continuation import Continuation
+from vdbvp.errors import ParameterError, SignatureError
+from vdbvp.simulate import periodic_orbit
+from vdbvp.systems import VDS
+
+
+def test_user_condition_zero_drift_against_oracle():
+    """A user callable (mean of v = 0) continued in (phi, eps); every point has zero
+    mean velocity by the closed form."""
+    start = dict(eps=0.2, alpha=0.456, phi=0.05)
+    orbit = periodic_orbit(VDS, start)
+    prob = SignatureProblem(VDS, orbit.cyclic_signature)
+    one = Continuation(prob, ["phi"], {"eps": 0.2, "alpha": 0.456}, [], Collocation(),
+                       AtlasOptions(), {})
+    sol = one.bvp.solve(start, orbit)
+    one.watch("mean", one.mean_of, "UZ", 0.0, terminal=True)
+    hit = one.run(one.start(sol.w, start, {"phi": 1})).charts[-1]
+    assert hit.label == "UZ"
+    cond = C.user("my zero drift", lambda v: v.integral("x") / (2 * math.pi))
+    two = Continuation(prob, ["phi", "eps"], {"alpha": 0.456}, [cond], Collocation(),
+                       AtlasOptions(max_steps=25), {"eps": (0.05, 0.35)})
+    where = dict(zip(VDS.parameter_names, one.params_of(hit.u)))
+    br = two.run(two.start(hit.u[: one.bvp.nw], where, {"eps": 1}))
+    assert len(br.charts) > 10
+    for ch in br.charts:
+        eps, alpha, phi = two.params_of(ch.u)
+        assert abs(oracle.periodic_orbit(eps, alpha, phi)["mean_velocity"]) < 1e-9
+    eps_values = [two.params_of(ch.u)[0] for ch in br.charts]
+    assert max(eps_values) - min(eps_values) > 0.05          # it moved along the curve
+
+
+def test_condition_count_must_match_free_parameters():
+    prob = SignatureProblem(VDS, ["I1", "I3", "I4"])
+    with pytest.raises(ParameterError, match="need 2 free parameter"):
+        Continuation(prob, ["eps"], {"alpha": 0.456, "phi": 2.0},
+                     [C.crossing_sliding(3, "h_b")], Collocation(), AtlasOptions(), {})
+    with pytest.raises(ParameterError, match="neither free nor fixed"):
+        Continuation(prob, ["eps"], {"alpha": 0.456}, [], Collocation(), AtlasOptions(), {})
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        Continuation(prob, ["epsilon"], {"alpha": 0.456, "phi": 1}, [], Collocation(),
+                     AtlasOptions(), {})
+
+
+def test_condition_on_missing_segment_or_event():
+    prob = SignatureProblem(VDS, ["I1", "I3", "I4"])
+    with pytest.raises(SignatureError, match="segment 5"):
+        Continuation(prob, ["phi", "eps"], {"alpha": 0.456}, [C.crossing_sliding(5, "h_b")],
+                     Collocation(), AtlasOptions(), {})
+    with pytest.raises(SignatureError, match="unknown event"):
+        Continuation(prob, ["phi", "eps"], {"alpha": 0.456}, [C.crossing_sliding(3, "h_x")],
+                     Collocation(), AtlasOptions(), {})
+    with pytest.raises(SignatureError, match="'start' or 'end'"):
+        C.crossing_sliding(3, "h_b", at="middle")
+
+
+def test_adding_sliding_splits_the_segment():
+    prob = SignatureProblem(VDS, ["I1", "I3"])
+    c = Continuation(prob, ["phi", "eps"], {"alpha": 0.456}, [C.adding_sliding(1, "h_b")],
+                     Collocation(), AtlasOptions(), {})
+    assert c.problem.splits == (0,)
+    labels = [b.name for b in c.bvp.equations]
+    assert any("seg1a->seg1b: continuity at the cut" in n for n in labels)
+    assert np.isfinite(c.bvp.nw)
