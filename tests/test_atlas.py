@@ -93,3 +93,38 @@ branches:
     assert abs(h_b) < 1e-8
     with pytest.raises(Exception, match="no branch"):
         load_solution(tmp_path / "out" / "mini.h5", "nope", 0)
+
+
+def test_restart_with_another_signature(tmp_path):
+    """At the SV end of cs1 the stick phase has shrunk to zero: restart there as the
+    stick-free E6 signature {I3, I4}, and check the orbit against the closed form."""
+    import oracle
+    from vdbvp.runs import restart_signature, run_file
+    run = tmp_path / "sv.yaml"
+    run.write_text("""
+problem: sv
+fixed: {alpha: 0.456}
+plane:
+  x: {name: phi, min: 0, max: 2*pi}
+  y: {name: eps, min: 0.001, max: 0.999}
+branches:
+  - name: cs1
+    kind: crossing_sliding
+    start: {phi: 2*pi/3, eps: 0.6}
+    locate: {parameter: eps, direction: up}
+""")
+    rec = run_file(run, tmp_path / "out", quiet=True)
+    sv = [s for s in rec["branches"][0]["special_points"] if s["type"] == "SV"]
+    assert sv, rec["branches"][0]["stopped"]
+    from vdbvp.runs import load_solution
+    sol = load_solution(tmp_path / "out" / "sv.h5", "cs1", sv[0]["step"])
+    assert min(sol.durations) < 1e-8
+    new = restart_signature(sol, ["I3", "I4"])
+    orbit = new.to_orbit()
+    p = new.params
+    # just inside E6 the oracle's stick-free orbit has the same switch times (continuity)
+    ref = oracle.periodic_orbit(p["eps"] - 1e-7, p["alpha"], p["phi"])
+    assert ref["orbit_type"] == "E6"
+    assert np.abs(np.array(orbit.switch_times) - ref["switch_times"]).max() < 1e-5
+    with pytest.raises(Exception, match="cannot restart"):
+        restart_signature(sol, ["I1", "I4"])

@@ -392,3 +392,42 @@ def load_solution(h5_path, branch: str, step: int, settings: Collocation | None 
     settings = settings or Collocation(ntst=meshes[0].ntst, ncol=ncol, adapt=False)
     bvp = DiscreteBVP(problem, settings, meshes)
     return BVPSolution(bvp, np.asarray(w), np.asarray(p))
+
+
+def restart_signature(sol, signature: list, drop_tol: float = 1e-6, settings=None):
+    """Restart a saved solution with another signature (COCO's restart constructors).
+
+    Segments of ``sol`` shorter than ``drop_tol`` (a stick phase that shrank to
+    zero at an SV point, say) are dropped; the remaining ones must match
+    ``signature`` in cyclic order. Returns the BVPSolution of the new signature at
+    the same parameters, solved by IPOPT.
+    """
+    from .bvp import SignatureProblem, discretize
+    sysm = sol.bvp.system
+    orbit = sol.to_orbit(anchored=False)
+    kept = [s for s in orbit.segments if s.duration > drop_tol]
+    names = [s.triplet for s in kept]
+    for r in range(len(names)):
+        if names[r:] + names[:r] == list(signature):
+            kept = kept[r:] + kept[:r]
+            break
+    else:
+        raise RunError(f"cannot restart {sol.bvp.problem.signature} as {signature}: after "
+                       f"dropping segments shorter than {drop_tol:g} the orbit is {names}")
+    problem = SignatureProblem(sysm, signature)
+    bvp = discretize(problem, settings or sol.bvp.settings)
+    n, k = len(sysm.states), bvp.k_phase
+    w = np.zeros(bvp.nw)
+    shift = 0.0
+    for i, (m, s) in enumerate(zip(bvp.meshes, kept)):
+        if i and s.t_start < kept[i - 1].t_start:
+            shift = bvp.period                       # rotated past the end: next period
+        o = bvp.offsets[i]
+
+        def state(tau, s=s, shift=shift):
+            y = np.array(s.states(s.t_start + tau * s.duration)[:n])
+            y[k] += shift
+            return y
+        w[o: o + m.nvar] = m.pack(state)
+        w[o + m.nvar] = s.duration
+    return bvp.solve(sol.params, w)
