@@ -198,7 +198,9 @@ class Atlas:
                     if np.isfinite(v) and np.isfinite(v0) and v0 != 0 and np.sign(v) != np.sign(v0):
                         events.append((mo.label, mo.terminal, mo, mo.name))
                 for k, i in m.coords.items():
-                    if np.sign(t[i]) != np.sign(fold_prev[k]) and fold_prev[k] != 0:
+                    a, b = fold_prev[k], t[i]
+                    # a coordinate constant along the branch (|t_i| ~ rounding) has no fold
+                    if a * b < 0 and max(abs(a), abs(b)) > 1e-8:
                         events.append(("FP", False, None, k))
             done = False
             for lab, terminal, mo, what in sorted(events, key=lambda e: not e[1]):
