@@ -178,7 +178,13 @@ class NodeMargins:
                 for col in cols[1:]:
                     put(col)
                 rec["inside"] = (first, len(cols), list(sysm.inside[trip.mode]))
-                rec["taus"] = taus
+                pi = np.array([i for i, _ in taus])
+                ta = np.array([tau for _, tau in taus])
+                # the cut of a split segment appears as the end of one part and the
+                # start of the next: keep one
+                keep = np.ones(len(taus), bool)
+                keep[1:] = ~((pi[1:] != pi[:-1]) & (ta[1:] == 0.0))
+                rec["taus"] = (pi, ta, keep)
             y_end = bvp.end_expr(idx[-1])
             if not (sysm.wrap and (trip.event, trip.reset) == sysm.wrap):
                 tr = sysm.transitions[(trip.mode, trip.event)]
@@ -201,11 +207,10 @@ class NodeMargins:
         v = np.asarray(self.fn(w, p)).ravel()
         bvp = self.bvp
         out = {}
-        starts = {}
-        t = float(w[bvp.offsets[0] + bvp.k_phase]) if bvp.k_phase is not None else 0.0
-        for i in range(len(bvp.meshes)):       # physical start time of every piece
-            starts[i] = t
-            t += float(bvp.segment_unknowns(w, i)[1])
+        dur_arr = np.array([w[o + m.nvar] for o, m in zip(bvp.offsets, bvp.meshes)], float)
+        t0 = float(w[bvp.offsets[0] + bvp.k_phase])    # physical start time of every piece
+        start_arr = t0 + np.concatenate([[0.0], np.cumsum(dur_arr)[:-1]])
+        starts = dict(enumerate(start_arr))
         for rec in self.layout:
             k, trip = rec["k"], rec["trip"]
             t0 = starts[rec["pieces"][0]]
@@ -214,24 +219,21 @@ class NodeMargins:
                 o, ncols, labels = rec["inside"]
                 nl = len(labels)
                 vals = v[o: o + ncols * nl].reshape(ncols, nl)
-                ts = np.array([starts[i] + tau * float(bvp.segment_unknowns(w, i)[1])
-                               for i, tau in rec["taus"]])
-                order = np.argsort(ts, kind="stable")
-                ts, vals = ts[order], vals[order]
-                keep = np.concatenate([[True], np.diff(ts) > 0])   # a cut repeats its time
-                ts, vals = ts[keep], vals[keep]
+                pi, ta, keep = rec["taus"]
+                ts = (start_arr[pi] + ta * dur_arr[pi])[keep]
+                vals = vals[keep]
                 for j, label in enumerate(labels):
                     best = None
                     c = vals[:, j]
-                    for q in range(1, len(c) - 1):
-                        if c[q] <= c[q - 1] and c[q] <= c[q + 1]:
-                            vq, tq = _parabola_min(ts[q - 1: q + 2], c[q - 1: q + 2])
-                            if best is None or vq < best[0]:
-                                best = (vq, tq)
+                    mins = np.nonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:]))[0] + 1
+                    for q in mins:
+                        vq, tq = _parabola_min(ts[q - 1: q + 2], c[q - 1: q + 2])
+                        if best is None or vq < best[0]:
+                            best = (vq, tq)
                     if best is not None:
                         out[(k, label)] = Margin(k, trip.name, label, float(best[0]), float(best[1]))
             if "transversal" in rec:
-                t1 = starts[rec["pieces"][-1]] + float(bvp.segment_unknowns(w, rec["pieces"][-1])[1])
+                t1 = start_arr[rec["pieces"][-1]] + dur_arr[rec["pieces"][-1]]
                 out[(k, f"transversal {trip.event}")] = Margin(
                     k, trip.name, f"transversal {trip.event}", v[rec["transversal"]], t1)
                 target, guards, tr = rec["guards"]
@@ -252,6 +254,8 @@ class NodeMargins:
 def _parabola_min(ts, vs):
     """Minimum of the parabola through three points (the middle one lowest)."""
     (t0, t1, t2), (v0, v1, v2) = ts, vs
+    if not t0 < t1 < t2:                  # a segment of zero length
+        return v1, t1
     d1, d2 = (v1 - v0) / (t1 - t0), (v2 - v1) / (t2 - t1)
     a = (d2 - d1) / (t2 - t0)
     if not a > 0:

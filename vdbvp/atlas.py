@@ -22,8 +22,8 @@ from typing import Callable
 
 import casadi as ca
 import numpy as np
-from scipy.sparse import vstack, csr_matrix
-from scipy.sparse.linalg import spsolve
+from scipy.sparse import csc_matrix, csr_matrix, vstack
+from scipy.sparse.linalg import splu, spsolve
 
 from .errors import SolverError, VdbvpError
 from .solvers import polish
@@ -42,8 +42,11 @@ class AtlasOptions:
     fast_iterations: int = 3        # corrector iterations at or below which h grows
     locate_tol: float = 1e-10
     residual_tol: float = 1e-9
+    corrector: str = "ipopt"        # or "newton": sparse LU, IPOPT when it fails
 
     def __post_init__(self):
+        if self.corrector not in ("ipopt", "newton"):
+            raise VdbvpError(f"atlas: corrector must be 'ipopt' or 'newton', not {self.corrector!r}")
         if not 0 < self.h_min <= self.h0 <= self.h_max:
             raise VdbvpError("atlas: need 0 < h_min <= h0 <= h_max "
                              f"(got h_min={self.h_min}, h0={self.h0}, h_max={self.h_max})")
@@ -84,6 +87,7 @@ class Chart:
     note: str = ""
     iterations: int = 0
     h: float = 0.0
+    seconds: float = 0.0            # wall time of the step that made this chart
 
 
 @dataclass
@@ -114,25 +118,103 @@ class Atlas:
         self.JG = ca.Function("JG", [u, ca.vertcat(up, tp)], [ca.jacobian(g, u)])
         self.JF = ca.Function("JF", [u], [ca.jacobian(F, u)])
         self.Ff = ca.Function("F", [u], [F])
-        self.solver = ca.nlpsol("corrector", "ipopt",
-                                {"x": u, "p": ca.vertcat(up, tp), "f": 0, "g": g},
-                                {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                                 "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11,
-                                 "ipopt.max_iter": 30,
-                                 "ipopt.hessian_approximation": "limited-memory",
-                                 "expand": True})
+        self._nlp = (u, ca.vertcat(up, tp), g)
+        self._solver = None
+        self._lu = None                   # (key, LU of [JF(u); t]) reused by tangent()
+        self.stats = {"newton": 0, "ipopt": 0, "fallbacks": 0}
+
+    @property
+    def solver(self):
+        """The IPOPT corrector NLP, built on first use (once per manifold)."""
+        if self._solver is None:
+            u, par, g = self._nlp
+            self._solver = ca.nlpsol(
+                "corrector", "ipopt", {"x": u, "p": par, "f": 0, "g": g},
+                {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+                 "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 30,
+                 "ipopt.hessian_approximation": "limited-memory", "expand": True})
+        return self._solver
 
     # ---- pieces
-    def tangent(self, u: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
-        J = csr_matrix(self.JF(u).sparse())
-        A = vstack([J, csr_matrix(t_prev.reshape(1, -1))]).tocsc()
+    def _jacobian(self, u: np.ndarray, par: np.ndarray):
+        """JG as a scipy CSC matrix, from CasADi's own column-compressed pattern."""
+        if not hasattr(self, "_pattern"):
+            sp = self.JG.sparsity_out(0)
+            self._pattern = (np.array(sp.row()), np.array(sp.colind()), (sp.size1(), sp.size2()))
+        row, colind, shape = self._pattern
+        data = np.array(self.JG(u, par).nonzeros())
+        return csc_matrix((data, row, colind), shape=shape)
+
+    def _factor(self, u: np.ndarray, par: np.ndarray):
+        key = (u.tobytes(), par[self.N:].tobytes())
+        if self._lu is None or self._lu[0] != key:
+            self._lu = (key, splu(self._jacobian(u, par)))
+        return self._lu[1]
+
+    def tangent(self, u: np.ndarray, t_prev: np.ndarray, reuse: bool = False) -> np.ndarray:
+        """Null vector of JF(u), oriented along t_prev: solve [JF; t_prev^T] t = e_N.
+
+        ``reuse``: take the corrector's last LU (a Jacobian a chord step away
+        from u): accurate enough to predict and to measure angles, not to
+        locate folds.
+        """
         rhs = np.zeros(self.N)
         rhs[-1] = 1.0
-        t = spsolve(A, rhs)
+        try:
+            lu = self._lu[1] if reuse and self._lu is not None and \
+                self._lu[0][1] == t_prev.tobytes() else self._factor(u, np.concatenate([u, t_prev]))
+            t = lu.solve(rhs)
+        except RuntimeError:              # singular: fall back to a least-squares view
+            J = csr_matrix(self.JF(u).sparse())
+            A = vstack([J, csr_matrix(t_prev.reshape(1, -1))]).tocsc()
+            t = spsolve(A, rhs)
         return t / np.linalg.norm(t)
 
     def correct(self, u_pred: np.ndarray, t: np.ndarray):
         """(u, iterations) or raise SolverError."""
+        if self.opt.corrector == "newton":
+            try:
+                out = self._newton(u_pred, t)
+                self.stats["newton"] += 1
+                return out
+            except SolverError:
+                self.stats["fallbacks"] += 1
+        self.stats["ipopt"] += 1
+        return self._ipopt(u_pred, t)
+
+    def _newton(self, u_pred: np.ndarray, t: np.ndarray, maxiter: int = 12):
+        """Newton on [F; t.(u - u_pred)] = 0 with sparse LU; as strict as IPOPT's check.
+
+        The LU is kept while it still cuts the residual fourfold per iteration
+        (chord steps), and refreshed otherwise; tangent() reuses the last one.
+        """
+        par = np.concatenate([u_pred, t])
+        u = u_pred.copy()
+        r = np.asarray(self.G(u, par)).ravel()
+        norm = np.abs(r).max()
+        lu = None
+        for it in range(1, maxiter + 1):
+            try:
+                if lu is None:
+                    lu = self._factor(u, par)
+                du = lu.solve(-r)
+            except RuntimeError as exc:
+                raise SolverError(f"corrector: singular Jacobian ({exc})")
+            u = u + du
+            r = np.asarray(self.G(u, par)).ravel()
+            new = np.abs(r).max()
+            if not np.isfinite(new) or (it > 3 and new > 0.5 * norm):
+                raise SolverError(f"corrector: Newton diverged (residual {new:.3g})")
+            if new > 0.25 * norm:
+                lu = None                               # slow: refresh the Jacobian
+            norm = new
+            if norm <= 1e-12 or (norm <= self.opt.residual_tol and
+                                 np.abs(du).max() <= 1e-10 * (1 + np.abs(u).max())):
+                return u, it
+        raise SolverError(f"corrector: Newton did not converge in {maxiter} iterations "
+                          f"(residual {norm:.3g})")
+
+    def _ipopt(self, u_pred: np.ndarray, t: np.ndarray):
         par = np.concatenate([u_pred, t])
         sol = self.solver(x0=u_pred, p=par, lbg=0, ubg=0)
         st = self.solver.stats()
@@ -171,10 +253,11 @@ class Atlas:
         h, cur = opt.h0, start
         stop = "max_steps"
         for step in range(opt.max_steps):
+            t_step = time.perf_counter()
             try:
                 u_pred = cur.u + h * cur.t
                 u, it = self.correct(u_pred, cur.t)
-                t = self.tangent(u, cur.t)
+                t = self.tangent(u, cur.t, reuse=True)
                 angle = math.acos(max(-1.0, min(1.0, float(t @ cur.t))))
                 if angle > opt.angle_max and h > opt.h_min:
                     raise SolverError(f"angle {angle:.3f} between tangents is too large")
@@ -214,6 +297,7 @@ class Atlas:
                         break
             if done:
                 break
+            new.seconds = time.perf_counter() - t_step      # predictor to monitors, all in
             charts.append(new)
             mon_prev = {mo.name: mo.fn(u) - mo.value for mo in m.monitors}
             fold_prev = {k: t[i] for k, i in m.coords.items()}

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 import platform
 import sys
 import time
@@ -303,7 +304,10 @@ def run_file(path, out_dir=None, quiet: bool = False) -> dict:
     _check(cfg, system)
     try:
         settings = Collocation(**{**{"adapt": False}, **cfg.get("collocation", {})})
-        options = AtlasOptions(**cfg.get("atlas", {}))
+        atlas = dict(cfg.get("atlas", {}))
+        if os.environ.get("VDBVP_CORRECTOR"):          # benchmarks switch correctors
+            atlas["corrector"] = os.environ["VDBVP_CORRECTOR"]
+        options = AtlasOptions(**atlas)
     except (TypeError, VdbvpError) as exc:
         raise RunError(f"{cfg['_file']}: {exc}")
     out = Path(out_dir or Path("runs") / cfg["problem"])

@@ -21,7 +21,8 @@ _ATLAS = {"type": "object", "additionalProperties": False, "properties": {
     k: {"type": "number", "exclusiveMinimum": 0} for k in
     ("h0", "h_min", "h_max", "h_grow", "angle_max", "locate_tol", "residual_tol")} | {
     "max_steps": {"type": "integer", "minimum": 1},
-    "fast_iterations": {"type": "integer", "minimum": 0}}}
+    "fast_iterations": {"type": "integer", "minimum": 0},
+    "corrector": {"enum": ["ipopt", "newton"]}}}
 
 _COLLOCATION = {"type": "object", "additionalProperties": False, "properties": {
     "ntst": {"type": "integer", "minimum": 1, "maximum": 400},
