@@ -67,13 +67,13 @@ def _branch(corrector: str, ntst: int = 6, ncol: int = 5, max_steps: int = 400):
         if (Path(__file__).resolve().parents[1] / "problems" / "fig3.yaml").exists() else None
     if cfg is None:
         raise SystemExit("run the benchmark from a source checkout (needs problems/fig3.yaml)")
-    br = next(b for b in cfg["branches"] if b["name"] == "cs1")
-    opts = AtlasOptions(**{**cfg.get("atlas", {}), "corrector": corrector, "max_steps": max_steps})
+    br = dict(next(b for b in cfg["branches"] if b["name"] == "cs1"), max_steps=max_steps)
+    opts = AtlasOptions(**{**cfg.get("atlas", {}), "corrector": corrector})
     return run_branch(cfg, br, VDS, Collocation(ntst=ntst, ncol=ncol, adapt=False), opts)
 
 
-def bench_steps(corrector: str) -> dict:
-    res = _branch(corrector)
+def bench_steps(corrector: str, ntst: int = 6, ncol: int = 5) -> dict:
+    res = _branch(corrector, ntst=ntst, ncol=ncol)
     two = res["continuation"]
     secs = np.array([c.seconds for c in res["charts"] if c.seconds > 0])
     errs = []
@@ -83,7 +83,8 @@ def bench_steps(corrector: str) -> dict:
             errs.append(cs1_eps_error(eps, phi))
         except StopIteration:
             pass
-    return {"corrector": corrector, "points": len(res["charts"]), "steps_timed": len(secs),
+    return {"corrector": corrector, "ntst": ntst, "ncol": ncol, "unknowns": two.bvp.nw + 2,
+            "points": len(res["charts"]), "steps_timed": len(secs),
             "median_ms": 1e3 * float(np.median(secs)),
             "q25_ms": 1e3 * float(np.percentile(secs, 25)),
             "q75_ms": 1e3 * float(np.percentile(secs, 75)),
@@ -175,6 +176,8 @@ def main(argv=None) -> int:
     results = {"machine": machine(), "correctors": {}}
     for corr in ("ipopt", "newton"):
         r = {"steps": bench_steps(corr), "cold_start_s": bench_cold(corr)}
+        if corr == "newton":
+            r["steps_small_mesh"] = bench_steps(corr, ntst=4, ncol=5)
         if not args.quick:
             r["ntst"] = bench_ntst(corr)
             r["runs_s"] = bench_runs(corr, root)
@@ -183,10 +186,14 @@ def main(argv=None) -> int:
                                  resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024
     print(f"machine: {results['machine']}")
     for corr, r in results["correctors"].items():
-        s = r["steps"]
-        print(f"[{corr}] (a) cs1: {s['points']} points, step median {s['median_ms']:.2f} ms "
-              f"(IQR {s['q25_ms']:.2f}-{s['q75_ms']:.2f}), max eps error {s['max_eps_error']:.1e} "
-              f"over {s['points_checked']} points; {s['atlas_stats']}")
+        for key in ("steps", "steps_small_mesh"):
+            if key not in r:
+                continue
+            s = r[key]
+            print(f"[{corr}] (a) cs1, NTST={s['ntst']} NCOL={s['ncol']} ({s['unknowns']} unknowns): "
+                  f"{s['points']} points, step median {s['median_ms']:.2f} ms (IQR "
+                  f"{s['q25_ms']:.2f}-{s['q75_ms']:.2f}), max eps error {s['max_eps_error']:.1e} "
+                  f"over {s['points_checked']} points; {s['atlas_stats']}")
         print(f"[{corr}] (c) cold start to first point: {r['cold_start_s']:.2f} s")
         for row in r.get("ntst", []):
             print(f"[{corr}] (d) ntst {row['ntst']:3d}: {row['unknowns']:5d} unknowns, "
