@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ModelError, ParameterError
+from .pyfun import python_function
 
 
 # --------------------------------------------------------------------- domains
@@ -316,10 +317,13 @@ class NumericSystem:
         self.n = y.numel()
         self.nq = quad.numel()
         # rhs of the state augmented by the quadratures: one call per ODE step
-        self.rhs = {m: ca.Function(f"rhs_{m}", [y, p], [ca.vertcat(f, quad)])
+        fast = python_function        # numeric calls: plain Python, ~1 us instead of ~25 us
+        self.rhs = {m: fast(ca.Function(f"rhs_{m}", [y, p], [ca.vertcat(f, quad)]))
                     for m, f in system.modes.items()}
-        self.event = {e: ca.Function(f"ev_{e}", [y, p], [g]) for e, g in system.events.items()}
-        self.reset = {r: ca.Function(f"reset_{r}", [y, p], [g]) for r, g in system.resets.items()}
+        self.event = {e: fast(ca.Function(f"ev_{e}", [y, p], [g]))
+                      for e, g in system.events.items()}
+        self.reset = {r: fast(ca.Function(f"reset_{r}", [y, p], [g]))
+                      for r, g in system.resets.items()}
         self._rules = {}
         self.inside = {m: ca.Function(f"inside_{m}", [y, p], [ca.vertcat(*c.values())])
                        for m, c in system.inside.items() if c}
@@ -341,7 +345,8 @@ class NumericSystem:
     def guard_values(self, rule: Rule, y: np.ndarray, p: np.ndarray) -> np.ndarray:
         fn = self._rules.get(id(rule))
         if fn is None:
-            fn = ca.Function("guard", [self.system.y, self.system.p], [ca.vertcat(*rule.guards)])
+            fn = python_function(ca.Function("guard", [self.system.y, self.system.p],
+                                             [ca.vertcat(*rule.guards)]))
             self._rules[id(rule)] = fn
         return np.asarray(fn(y, p)).ravel()
 

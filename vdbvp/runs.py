@@ -110,7 +110,10 @@ def run_branch(cfg: dict, br: dict, system, settings, options, progress=None) ->
     lp = br["locate"]["parameter"]
     other = next(a for a in axes if a != lp)
     fixed1 = dict(cfg["fixed"], **{other: params[other]})
-    one = Continuation(problem, [lp], fixed1, [], settings, options, _boxes(cfg, system, [lp]))
+    boxes = _boxes(cfg, system, [lp])
+    if br.get("locate_box"):                          # discovery: stay inside a bracket
+        boxes = {lp: tuple(br["locate_box"])}
+    one = Continuation(problem, [lp], fixed1, [], settings, options, boxes)
     sol = one.bvp.solve(params, orbit)
     u0 = one.u_of(sol.w, params)
     one.watch_margins(u0)
@@ -121,7 +124,8 @@ def run_branch(cfg: dict, br: dict, system, settings, options, progress=None) ->
     hit = first.charts[-1]
     where = {k: float(v) for k, v in zip(system.parameter_names, one.params_of(hit.u))}
     want = {"crossing_sliding": "CS", "switching_sliding": "CS", "adding_sliding": "AS",
-            "zero_drift": "UZ"}[br["kind"]]
+            "zero_drift": "UZ", "auto": hit.label if hit.label in ("CS", "AS") else "CS/AS"}[
+        br["kind"]]
     if hit.label != want:
         raise RunError(f"{cfg['_file']}: branch {br['name']}: the one-parameter run in {lp} from "
                        f"{br['start']} found no {br['kind']} point; it stopped with "
@@ -165,14 +169,19 @@ def _condition(one: Continuation, hit, kind: str):
     p = one.params_of(hit.u)
     n = len(sysm.states)
     nseg = len(one.problem.triplets)
-    if kind in ("crossing_sliding", "switching_sliding"):
+    if kind == "auto":
+        kind = "adding_sliding" if hit.label == "AS" else "crossing_or_switching"
+    if kind in ("crossing_sliding", "switching_sliding", "crossing_or_switching"):
         nxt = seg % nseg + 1
         y = orbit.segments[nxt - 1].dense(orbit.segments[nxt - 1].t_start)[:n]
         own = orbit.segments[seg - 1].event
-        cands = [(abs(float(num.event[e](y, p))), e) for e in sysm.events if e != own]
+        cands = [(abs(float(np.asarray(num.event[e](y, p)).ravel()[0])), e) for e in sysm.events
+                 if e != own]
         val, ev = min(cands)
         found = "switching_sliding" if entrance_rate(sysm, ev, orbit.segments[nxt - 1].mode,
                                                      y, p) > 0 else "crossing_sliding"
+        if kind == "crossing_or_switching":
+            kind = found
         if found != kind:
             raise RunError(f"branch located a {found.replace('_', '-')} point ({name}, where "
                            f"{ev} = 0 at the start of segment {nxt}), not {kind}; set kind: "

@@ -76,7 +76,7 @@ class Simulator:
         evs = [(tr, num.event[tr.event]) for tr in exits]
 
         def g(tr_fn, z):
-            return float(tr_fn[1](z[: self.n], p))
+            return float(np.asarray(tr_fn[1](z[: self.n], p)).ravel()[0])
 
         rhs = num.rhs[mode]
         fun = lambda t, z: np.asarray(rhs(z[: self.n], p)).ravel()  # noqa: E731

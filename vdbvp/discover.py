@@ -1,0 +1,155 @@
+"""Automatic discovery of the sliding-bifurcation curves in a parameter plane.
+
+1. Sample orbit types on a coarse grid with the simulator.
+2. Every pair of grid neighbours of different type brackets a curve. Unless a
+   curve already computed crosses the bracket, walk from one end towards the
+   other until an admissibility margin vanishes (that names the bifurcation),
+   add the condition and continue the curve both ways (``runs.run_branch``).
+   If the walk meets a vanishing segment first, try from the other end.
+3. Completeness: on a finer verification grid every type change must be
+   crossed by a computed curve; the ones that are not are reported.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from .errors import VdbvpError
+from .simulate import SimOptions, periodic_orbit
+from .systems import SYSTEMS
+
+FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.2, substeps=6)
+
+
+def _row(args):
+    system_name, fixed, xn, yn, xs, y = args
+    system = SYSTEMS[system_name]()
+    out = []
+    for x in xs:
+        try:
+            out.append(periodic_orbit(system, dict(fixed, **{xn: x, yn: y}), FAST).orbit_type)
+        except VdbvpError:
+            out.append("?")
+    return out
+
+
+def type_grid(system, fixed: dict, plane: dict, nx: int, ny: int, workers: int = 1):
+    """Orbit types at cell centres: (xs, ys, T) with T[j][i] the type at (xs[i], ys[j])."""
+    ax, ay = plane["x"], plane["y"]
+    xs = ax["min"] + (np.arange(nx) + 0.5) * (ax["max"] - ax["min"]) / nx
+    ys = ay["min"] + (np.arange(ny) + 0.5) * (ay["max"] - ay["min"]) / ny
+    jobs = [(system.name, fixed, ax["name"], ay["name"], xs, y) for y in ys]
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            rows = list(pool.map(_row, jobs))
+    else:
+        rows = [_row(j) for j in jobs]
+    return xs, ys, np.array(rows, dtype=object)
+
+
+def brackets(xs, ys, T, periodic_x: bool) -> list:
+    """Neighbour pairs of different type: ((x1, y1), (x2, y2), axis, type1, type2)."""
+    out = []
+    ny, nx = T.shape
+    for j in range(ny):
+        for i in range(nx):
+            nbrs = [(i + 1, j, "x"), (i, j + 1, "y")]
+            for i2, j2, axis in nbrs:
+                if i2 == nx and periodic_x:
+                    continue              # across the wrap; the other side covers it
+                if i2 >= nx or j2 >= ny:
+                    continue
+                a, b = T[j, i], T[j2, i2]
+                if a != b and "?" not in (a, b):
+                    out.append(((xs[i], ys[j]), (xs[i2], ys[j2]), axis, a, b))
+    return out
+
+
+def crossed(curves: list, bracket, period_x: float | None) -> bool:
+    """Does any computed curve (list of (x, y) arrays) cross the bracket segment?"""
+    (x1, y1), (x2, y2), axis = bracket[:3]
+    for x, y in curves:
+        for k in range(len(x) - 1):
+            px, py, qx, qy = x[k], y[k], x[k + 1], y[k + 1]
+            if period_x and abs(qx - px) > period_x / 2:
+                continue                  # the wrap of a periodic coordinate
+            if axis == "x":               # horizontal bracket at y1
+                if (py - y1) * (qy - y1) <= 0 and py != qy:
+                    xc = px + (y1 - py) * (qx - px) / (qy - py)
+                    if min(x1, x2) <= xc <= max(x1, x2):
+                        return True
+            else:
+                if (px - x1) * (qx - x1) <= 0 and px != qx:
+                    yc = py + (x1 - px) * (qy - py) / (qx - px)
+                    if min(y1, y2) <= yc <= max(y1, y2):
+                        return True
+    return False
+
+
+def discover(cfg: dict, system, settings, options, progress=None, workers: int = 1) -> dict:
+    """Find every curve of the plane ``cfg['plane']``; see the module docstring."""
+    from .runs import RunError, run_branch
+    d = cfg["discover"]
+    plane, fixed = cfg["plane"], cfg["fixed"]
+    xn, yn = plane["x"]["name"], plane["y"]["name"]
+    var_x = next(v for v in system.parameters if v.name == xn)
+    period_x = getattr(var_x.domain, "period", None)
+    xs, ys, T = type_grid(system, fixed, plane, *d["grid"], workers=workers)
+    results, curves, tried = [], [], 0
+    counters = {}
+    for br in brackets(xs, ys, T, periodic_x=period_x is not None):
+        if crossed(curves, br, period_x):
+            continue
+        (x1, y1), (x2, y2), axis, ta, tb = br
+        name_axis = xn if axis == "x" else yn
+        lo, hi = (x1, x2) if axis == "x" else (y1, y2)
+        pad = 0.05 * (hi - lo)
+        for (sx, sy), direction in (((x1, y1), "up"), ((x2, y2), "down")):
+            tried += 1
+            spec = {"name": "?", "kind": "auto", "start": {xn: float(sx), yn: float(sy)},
+                    "locate": {"parameter": name_axis, "direction": direction},
+                    "locate_box": (lo - pad, hi + pad), "max_steps": d.get("max_steps", 400)}
+            try:
+                res = run_branch(cfg, spec, system, settings, options, progress=progress)
+            except (RunError, VdbvpError):
+                continue
+            kind = res["condition"].kind
+            prefix = {"crossing_sliding": "cs", "switching_sliding": "ss",
+                      "adding_sliding": "ad"}.get(kind, "c")
+            counters[prefix] = counters.get(prefix, 0) + 1
+            spec["name"] = f"{prefix}{counters[prefix]}"
+            spec["found_between"] = [ta, tb]
+            two = res["continuation"]
+            P = np.array([two.params_of(c.u) for c in res["charts"]])
+            ix, iy = system.parameter_names.index(xn), system.parameter_names.index(yn)
+            cx = P[:, ix] % period_x if period_x else P[:, ix]
+            curves.append((cx, P[:, iy]))
+            results.append(res)
+            break
+    fine = d.get("verify", [2 * d["grid"][0], 2 * d["grid"][1]])
+    fxs, fys, FT = type_grid(system, fixed, plane, *fine, workers=workers)
+    missing = [b for b in brackets(fxs, fys, FT, periodic_x=period_x is not None)
+               if not crossed(curves, b, period_x)]
+    return {"results": results, "grid": (xs, ys, T), "verify_grid": (fxs, fys, FT),
+            "unexplained": missing, "walks_tried": tried}
+
+
+def regions(xs, ys, T) -> list:
+    """Connected regions of equal type on a grid: [(type, cells, centroid x, centroid y)]."""
+    from scipy import ndimage
+    out = []
+    for typ in sorted(set(T.ravel())):
+        lab, n = ndimage.label(T == typ)
+        for k in range(1, n + 1):
+            jj, ii = np.nonzero(lab == k)
+            out.append((typ, len(ii), float(np.mean(xs[ii])), float(np.mean(ys[jj]))))
+    return out
+
+
+def region_areas(xs, ys, T) -> dict:
+    """Area of each orbit type on the grid (in parameter units)."""
+    cell = (xs[1] - xs[0]) * (ys[1] - ys[0]) if len(xs) > 1 and len(ys) > 1 else 0.0
+    types, counts = np.unique(T.astype(str), return_counts=True)
+    return {str(t): float(c * cell) for t, c in zip(types, counts)}
