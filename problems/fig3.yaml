@@ -1,7 +1,8 @@
-# Fig. 3 of Li & Jiang (2018): sliding-bifurcation curves in (phi, eps) at alpha = 0.456.
-# Each branch starts at a parameter point inside a region, walks in one parameter
-# until the orbit's signature stops being admissible, and continues that
-# bifurcation in the plane both ways.
+# Fig. 3 of Li & Jiang (2018): sliding-bifurcation curves in (phi, eps) at alpha = 0.456,
+# found automatically: orbit types on a 16x10 grid, a curve seeded in every bracket
+# between neighbours of different type, and a check on a 32x20 grid that every type
+# change lies on a computed curve. The names are the paper's where it gives them (cs1
+# through the Fig. 2 point); the others follow docs/examples/fig3-seeded.yaml.
 problem: fig3
 title: "Fig. 3: sliding bifurcations"
 fixed: {alpha: 0.456}
@@ -10,28 +11,13 @@ plane:
   y: {name: eps, min: 0.001, max: 0.999}
 collocation: {ntst: 6, ncol: 5}
 atlas: {h0: 0.02, h_max: 0.08, max_steps: 400}
-branches:
-  - name: cs1          # E4 {I1,I3,I4} -> E3: h_b = 0 at the start of the backward slip
-    kind: crossing_sliding
-    start: {phi: 2*pi/3, eps: 0.6}
-    locate: {parameter: eps, direction: up}
-  - name: cs2          # E5 -> E3 (mirror of cs1 under phi -> phi + pi)
-    kind: crossing_sliding
-    start: {phi: 5*pi/3, eps: 0.6}
-    locate: {parameter: eps, direction: up}
-  - name: cs3          # E6 -> E4: a stick phase is born between backward and forward slip
-    kind: crossing_sliding
-    start: {phi: 2*pi/3, eps: 0.3}
-    locate: {parameter: eps, direction: up}
-  - name: cs4          # E6 -> E5 (mirror of cs3)
-    kind: crossing_sliding
-    start: {phi: 5*pi/3, eps: 0.3}
-    locate: {parameter: eps, direction: up}
-  - name: ad1          # E1 -> E3: h_b touches zero inside the long stick phase
-    kind: adding_sliding
-    start: {phi: pi, eps: 0.9}
-    locate: {parameter: eps, direction: down}
-  - name: ad2          # E2 -> E3: h_f touches zero inside the stick phase
-    kind: adding_sliding
-    start: {phi: 0, eps: 0.9}
-    locate: {parameter: eps, direction: down}
+discover:
+  grid: [16, 10]
+  verify: [32, 20]
+  names:                           # a point on each curve
+    cs1: [2*pi/3, 0.7179754]       # E4 | E3, above the Fig. 2 point
+    cs2: [5*pi/3, 0.7179754]       # E5 | E3, its mirror
+    cs3: [2*pi/3, 0.3677]          # E6 | E4
+    cs4: [5*pi/3, 0.3677]          # E6 | E5
+    ad1: [pi, 0.6868]              # E1 | E3
+    ad2: [0, 0.6868]               # E2 | E3

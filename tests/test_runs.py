@@ -579,3 +579,22 @@ def test_stdout_summary(runs):
         assert "run.json" in run.stdout
         for n in run.branches:
             assert n in run.stdout
+
+
+# ----------------------------------------------------------------------------------
+# discovery (problems/fig3.yaml is a discover run)
+# ----------------------------------------------------------------------------------
+def test_fig3_discovery_is_complete(fig3):
+    """Every type change on the 32x20 verification grid lies on a computed curve; the
+    regions are the paper's: eight regions, six types (E2 at both sides of phi = 0,
+    counted twice inside the [0, 2pi] box as in the paper's figure)."""
+    d = fig3.record["discovery"]
+    assert d["unexplained"] == []
+    assert len(fig3.record["branches"]) == 6
+    types = {r["type"] for r in d["regions"]}
+    assert types == {"E1", "E2", "E3", "E4", "E5", "E6"}
+    assert len(d["regions"]) == 8, d["regions"]
+    # independent: the oracle's type at every region's label point is that region's type
+    for r in d["regions"]:
+        got = oracle.periodic_orbit(r["y"], ALPHA, r["x"])["orbit_type"]
+        assert got == r["type"], (r, got)

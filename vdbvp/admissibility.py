@@ -184,7 +184,10 @@ class NodeMargins:
                 # start of the next: keep one
                 keep = np.ones(len(taus), bool)
                 keep[1:] = ~((pi[1:] != pi[:-1]) & (ta[1:] == 0.0))
-                rec["taus"] = (pi, ta, keep)
+                # the cut itself is held on the boundary by its condition: no margin there
+                kept_pi = pi[keep]
+                cuts = set(np.nonzero(kept_pi[1:] != kept_pi[:-1])[0].tolist())
+                rec["taus"] = (pi, ta, keep, cuts)
             y_end = bvp.end_expr(idx[-1])
             if not (sysm.wrap and (trip.event, trip.reset) == sysm.wrap):
                 tr = sysm.transitions[(trip.mode, trip.event)]
@@ -219,7 +222,7 @@ class NodeMargins:
                 o, ncols, labels = rec["inside"]
                 nl = len(labels)
                 vals = v[o: o + ncols * nl].reshape(ncols, nl)
-                pi, ta, keep = rec["taus"]
+                pi, ta, keep, cuts = rec["taus"]
                 ts = (start_arr[pi] + ta * dur_arr[pi])[keep]
                 vals = vals[keep]
                 for j, label in enumerate(labels):
@@ -227,6 +230,8 @@ class NodeMargins:
                     c = vals[:, j]
                     mins = np.nonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:]))[0] + 1
                     for q in mins:
+                        if q in cuts:
+                            continue
                         vq, tq = _parabola_min(ts[q - 1: q + 2], c[q - 1: q + 2])
                         if best is None or vq < best[0]:
                             best = (vq, tq)

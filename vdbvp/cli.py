@@ -69,17 +69,24 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("file", help="run file, e.g. problems/fig3.yaml")
     run.add_argument("--out", metavar="DIR", help="output folder (default runs/<problem>/)")
     run.add_argument("--quiet", action="store_true", help="no progress display")
+    run.add_argument("--workers", type=_positive_int, default=1,
+                     help="processes for the type grids of a discover run (default 1)")
     run.set_defaults(func=_cmd_run)
     return parser
 
 
 def _cmd_run(args) -> None:
     from .runs import run_file
-    rec = run_file(args.file, args.out, quiet=args.quiet)
+    rec = run_file(args.file, args.out, quiet=args.quiet, workers=args.workers)
     out = args.out or f"runs/{rec['problem']}"
     for br in rec["branches"]:
         print(f"{br['name']:6s} {br['points']:4d} points  {br['wall_time']:6.1f} s  "
               f"{1e3 * br['time_per_step']:6.1f} ms/step  ends: {' | '.join(br['stopped'])}")
+    if "discovery" in rec:
+        d = rec["discovery"]
+        print(f"discovery: {len(rec['branches'])} curves from {d['walks_tried']} walks; "
+              f"{len(d['regions'])} regions; unexplained type changes on the "
+              f"{d['verify'][0]}x{d['verify'][1]} grid: {len(d['unexplained'])}")
     print(f"wrote {out}/run.json, {len(rec['branches'])} CSV files, {rec['problem']}.h5, "
           f"{rec['figure']} in {rec['wall_time']:.1f} s")
 

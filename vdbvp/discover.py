@@ -88,7 +88,8 @@ def crossed(curves: list, bracket, period_x: float | None) -> bool:
     return False
 
 
-def discover(cfg: dict, system, settings, options, progress=None, workers: int = 1) -> dict:
+def discover(cfg: dict, system, settings, options, progress=None, workers: int = 1,
+             on_result=None) -> dict:
     """Find every curve of the plane ``cfg['plane']``; see the module docstring."""
     from .runs import RunError, run_branch
     d = cfg["discover"]
@@ -98,7 +99,7 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
     period_x = getattr(var_x.domain, "period", None)
     xs, ys, T = type_grid(system, fixed, plane, *d["grid"], workers=workers)
     results, curves, tried = [], [], 0
-    counters = {}
+    counters, used = {}, set()
     for br in brackets(xs, ys, T, periodic_x=period_x is not None):
         if crossed(curves, br, period_x):
             continue
@@ -106,7 +107,11 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
         name_axis = xn if axis == "x" else yn
         lo, hi = (x1, x2) if axis == "x" else (y1, y2)
         pad = 0.05 * (hi - lo)
-        for (sx, sy), direction in (((x1, y1), "up"), ((x2, y2), "down")):
+        # walk from the simpler orbit: on the other side the extra segment is the one
+        # that vanishes on the curve, a degenerate place to continue from
+        walks = [((x1, y1), "up", ta), ((x2, y2), "down", tb)]
+        walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
+        for (sx, sy), direction, _ in walks:
             tried += 1
             spec = {"name": "?", "kind": "auto", "start": {xn: float(sx), yn: float(sy)},
                     "locate": {"parameter": name_axis, "direction": direction},
@@ -118,15 +123,21 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
             kind = res["condition"].kind
             prefix = {"crossing_sliding": "cs", "switching_sliding": "ss",
                       "adding_sliding": "ad"}.get(kind, "c")
-            counters[prefix] = counters.get(prefix, 0) + 1
-            spec["name"] = f"{prefix}{counters[prefix]}"
-            spec["found_between"] = [ta, tb]
             two = res["continuation"]
             P = np.array([two.params_of(c.u) for c in res["charts"]])
             ix, iy = system.parameter_names.index(xn), system.parameter_names.index(yn)
             cx = P[:, ix] % period_x if period_x else P[:, ix]
+            if _duplicate((cx, P[:, iy]), curves, plane, period_x):
+                break                     # found twice: the first copy stays
+            spec["name"] = _name_for((cx, P[:, iy]), prefix, d.get("names", {}), used,
+                                     counters, plane, period_x)
+            used.add(spec["name"])
+            spec["kind"] = kind
+            spec["found_between"] = [ta, tb]
             curves.append((cx, P[:, iy]))
             results.append(res)
+            if on_result:
+                on_result(res)
             break
     fine = d.get("verify", [2 * d["grid"][0], 2 * d["grid"][1]])
     fxs, fys, FT = type_grid(system, fixed, plane, *fine, workers=workers)
@@ -136,15 +147,53 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
             "unexplained": missing, "walks_tried": tried}
 
 
+def _scaled_distance(x, y, curve, plane, period_x) -> float:
+    """Distance from (x, y) to a curve's points, in units of the plane's box."""
+    cx, cy = curve
+    wx = plane["x"]["max"] - plane["x"]["min"]
+    wy = plane["y"]["max"] - plane["y"]["min"]
+    dx = np.abs(cx - x)
+    if period_x:
+        dx = np.minimum(dx, period_x - dx)
+    return float(np.min(np.hypot(dx / wx, (cy - y) / wy)))
+
+
+def _duplicate(new, curves, plane, period_x, tol: float = 2e-3) -> bool:
+    """Do most points of ``new`` lie on one curve already found?"""
+    x, y = new
+    for c in curves:
+        near = [_scaled_distance(a, b, c, plane, period_x) < tol for a, b in zip(x, y)]
+        if np.mean(near) > 0.5:
+            return True
+    return False
+
+
+def _name_for(curve, prefix: str, names: dict, used: set, counters: dict, plane,
+              period_x) -> str:
+    """The name of the point a curve passes through (e.g. the paper's cs1), else the
+    next free ``<prefix><n>`` that no named point reserves."""
+    for name, (x, y) in names.items():
+        if name not in used and _scaled_distance(x, y, curve, plane, period_x) < 0.02:
+            return name
+    while True:
+        counters[prefix] = counters.get(prefix, 0) + 1
+        name = f"{prefix}{counters[prefix]}"
+        if name not in used and name not in names:
+            return name
+
+
 def regions(xs, ys, T) -> list:
-    """Connected regions of equal type on a grid: [(type, cells, centroid x, centroid y)]."""
+    """Connected regions of equal type: [(type, cells, x, y)], with (x, y) the cell
+    deepest inside the region (a band's centroid can lie in another region)."""
     from scipy import ndimage
     out = []
     for typ in sorted(set(T.ravel())):
         lab, n = ndimage.label(T == typ)
         for k in range(1, n + 1):
-            jj, ii = np.nonzero(lab == k)
-            out.append((typ, len(ii), float(np.mean(xs[ii])), float(np.mean(ys[jj]))))
+            mask = lab == k
+            depth = ndimage.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
+            j, i = np.unravel_index(np.argmax(depth), mask.shape)
+            out.append((typ, int(mask.sum()), float(xs[i]), float(ys[j])))
     return out
 
 

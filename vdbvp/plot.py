@@ -70,6 +70,8 @@ def plot_plane(record: dict, out_dir, path) -> None:
     plane = record["plane"]
     xn, yn = plane["x"]["name"], plane["y"]["name"]
     fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    if record.get("discovery"):
+        _regions(ax, record["discovery"])
     for k, br in enumerate(record["branches"]):
         with open(Path(out_dir) / br["csv"]) as f:
             rows = list(csv.DictReader(f))
@@ -101,3 +103,25 @@ def plot_plane(record: dict, out_dir, path) -> None:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
+
+
+REGION_COLORS = {"E1": "#fde0dd", "E2": "#deebf7", "E3": "#e5f5e0", "E4": "#fff7bc",
+                 "E5": "#efedf5", "E6": "#f0f0f0"}
+
+
+def _regions(ax, d: dict) -> None:
+    """Shade the verification grid by orbit type and name each connected region."""
+    from matplotlib.colors import ListedColormap
+    xs, ys, T = np.array(d["xs"]), np.array(d["ys"]), np.array(d["types"], dtype=object)
+    kinds = sorted(set(T.ravel()))
+    index = {k: i for i, k in enumerate(kinds)}
+    img = np.vectorize(index.get)(T)
+    cmap = ListedColormap([REGION_COLORS.get(k, "#ffffff") for k in kinds])
+    dx, dy = xs[1] - xs[0], ys[1] - ys[0]
+    ax.imshow(img, origin="lower", aspect="auto", cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5,
+              extent=(xs[0] - dx / 2, xs[-1] + dx / 2, ys[0] - dy / 2, ys[-1] + dy / 2),
+              interpolation="nearest", zorder=0)
+    for r in d["regions"]:
+        if r["cells"] >= 4:
+            ax.text(r["x"], r["y"], r["type"] if r["type"].startswith("E") else "?",
+                    ha="center", va="center", fontsize=11, color="0.25", zorder=1)

@@ -62,8 +62,11 @@ def _check(cfg: dict, system) -> None:
     rest = [n for n in names if n not in cfg["fixed"] and n not in axes]
     if rest:
         fail(("fixed",), f"parameter {rest[0]!r} must be fixed or a plane axis")
+    if ("branches" in cfg) == ("discover" in cfg):
+        fail((), "give either branches (seeded curves) or discover (automatic), not "
+                 + ("both" if "branches" in cfg else "neither"))
     seen = set()
-    for i, br in enumerate(cfg["branches"]):
+    for i, br in enumerate(cfg.get("branches", [])):
         if br["name"] in seen:
             fail(("branches", i, "name"), f"branch name {br['name']!r} is used twice")
         seen.add(br["name"])
@@ -307,7 +310,7 @@ def _branch_record(res: dict, csv_name: str, rows: list, labels: list) -> dict:
             "label_at": br.get("label")}
 
 
-def run_file(path, out_dir=None, quiet: bool = False) -> dict:
+def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
     cfg = load_run(path)
     system = SYSTEMS[cfg.get("system", "vds")]()
     _check(cfg, system)
@@ -326,18 +329,18 @@ def run_file(path, out_dir=None, quiet: bool = False) -> dict:
               "versions": _versions(), "plane": {a: cfg["plane"][a] for a in ("x", "y")},
               "fixed": cfg["fixed"], "collocation": settings.__dict__,
               "atlas": options.__dict__, "branches": []}
-    results, lab = [], 0
+    results, labs = [], [0]
     t0 = time.perf_counter()
-    for br in cfg["branches"]:
-        bar.set_description(br["name"])
-        res = run_branch(cfg, br, system, settings, options, progress=lambda *_: bar.update())
+
+    def save(res):
+        br = res["branch"]
         rows = _rows(res, system)
         labels = []
         for row, ch in zip(rows, res["charts"]):
             if ch.label:
-                lab += 1
-                labels.append({"lab": lab, "type": ch.label, "note": ch.note, "step": row["step"],
-                               **{n: row[n] for n in system.parameter_names},
+                labs[0] += 1
+                labels.append({"lab": labs[0], "type": ch.label, "note": ch.note,
+                               "step": row["step"], **{n: row[n] for n in system.parameter_names},
                                "mean_velocity": row["mean_velocity"]})
         csv_name = f"{br['name']}.csv"
         write_text(out / csv_name, _csv_text(rows))
@@ -346,6 +349,31 @@ def run_file(path, out_dir=None, quiet: bool = False) -> dict:
         _write_h5(out / f"{cfg['problem']}.h5", results, system)
         record["wall_time"] = time.perf_counter() - t0
         write_json(out / "run.json", record)
+
+    progress = lambda *_: bar.update()  # noqa: E731
+    if "discover" in cfg:
+        from .discover import discover, region_areas, regions
+        bar.set_description("discover")
+        found = discover(cfg, system, settings, options, progress=progress,
+                         workers=workers, on_result=save)
+        xs, ys, T = found["verify_grid"]
+        record["discovery"] = {
+            "grid": cfg["discover"]["grid"], "verify": [len(xs), len(ys)],
+            "xs": xs.tolist(), "ys": ys.tolist(), "types": T.tolist(),
+            "regions": [{"type": t, "cells": c, "x": x, "y": y} for t, c, x, y in regions(xs, ys, T)],
+            "areas": region_areas(xs, ys, T), "walks_tried": found["walks_tried"],
+            "unexplained": [{"from": list(map(float, b[0])), "to": list(map(float, b[1])),
+                             "types": [b[3], b[4]]} for b in found["unexplained"]]}
+        # named curves first, in the file's order (the paper's), then the others
+        order = list(cfg["discover"].get("names", {}))
+        rank = {n: i for i, n in enumerate(order)}
+        record["branches"].sort(key=lambda b: rank.get(b["name"], len(order)))
+        results.sort(key=lambda r: rank.get(r["branch"]["name"], len(order)))
+        _write_h5(out / f"{cfg['problem']}.h5", results, system)
+    else:
+        for br in cfg["branches"]:
+            bar.set_description(br["name"])
+            save(run_branch(cfg, br, system, settings, options, progress=progress))
     bar.close()
     from .plot import plot_plane
     plot_plane(record, out, out / f"{cfg['problem']}.png")

@@ -55,7 +55,7 @@ _BRANCH = {"type": "object", "additionalProperties": False,
 
 RUN_SCHEMA = {
     "type": "object", "additionalProperties": False,
-    "required": ["problem", "fixed", "plane", "branches"],
+    "required": ["problem", "fixed", "plane"],
     "properties": {
         "problem": {"type": "string", "pattern": r"^[A-Za-z0-9_\-]+$"},
         "title": {"type": "string"},
@@ -66,6 +66,18 @@ RUN_SCHEMA = {
         "collocation": _COLLOCATION,
         "atlas": _ATLAS,
         "branches": {"type": "array", "minItems": 1, "items": _BRANCH},
+        "discover": {"type": "object", "additionalProperties": False, "required": ["grid"],
+                     "properties": {
+                         "grid": {"type": "array", "items": {"type": "integer", "minimum": 2,
+                                                             "maximum": 200},
+                                  "minItems": 2, "maxItems": 2},
+                         "verify": {"type": "array", "items": {"type": "integer", "minimum": 2,
+                                                               "maximum": 400},
+                                    "minItems": 2, "maxItems": 2},
+                         "max_steps": {"type": "integer", "minimum": 1},
+                         "names": {"type": "object",
+                                   "additionalProperties": {"type": "array", "items": NUMBER,
+                                                            "minItems": 2, "maxItems": 2}}}},
     }}
 
 
@@ -146,13 +158,17 @@ def _numbers(data: dict, path: Path, lines: dict) -> dict:
     for ax in ("x", "y"):
         for k in ("min", "max"):
             data["plane"][ax][k] = num(data["plane"][ax][k], ("plane", ax, k))
-    for i, br in enumerate(data["branches"]):
+    for i, br in enumerate(data.get("branches", [])):
         br["start"] = {k: num(v, ("branches", i, "start", k)) for k, v in br["start"].items()}
         if "user_values" in br:
             br["user_values"] = {k: [num(x, ("branches", i, "user_values", k)) for x in v]
                                  for k, v in br["user_values"].items()}
         if "label" in br:
             br["label"] = {k: num(v, ("branches", i, "label", k)) for k, v in br["label"].items()}
+    if "discover" in data and "names" in data["discover"]:
+        data["discover"]["names"] = {
+            k: [num(x, ("discover", "names", k)) for x in v]
+            for k, v in data["discover"]["names"].items()}
     data["_lines"] = lines
     data["_file"] = str(path)
     return data
