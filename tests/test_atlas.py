@@ -57,21 +57,25 @@ def test_bad_manifold_and_options():
         AtlasOptions(h0=1.0, h_max=0.5)
 
 
-def test_restart_from_saved_point(tmp_path):
-    run = tmp_path / "mini.yaml"
-    run.write_text("""
-problem: mini
-fixed: {alpha: 0.456}
+def cs1_run(problem: str, max_steps: str = "") -> str:
+    """A one-branch run file: cs1 of Fig. 3 seeded at the Fig. 2 point."""
+    return f"""
+problem: {problem}
+fixed: {{alpha: 0.456}}
 plane:
-  x: {name: phi, min: 0, max: 2*pi}
-  y: {name: eps, min: 0.001, max: 0.999}
+  x: {{name: phi, min: 0, max: 2*pi}}
+  y: {{name: eps, min: 0.001, max: 0.999}}
 branches:
   - name: cs1
-    max_steps: 15
     kind: crossing_sliding
-    start: {phi: 2*pi/3, eps: 0.6}
-    locate: {parameter: eps, direction: up}
-""")
+    start: {{phi: 2*pi/3, eps: 0.6}}
+    locate: {{parameter: eps, direction: up}}
+{max_steps}"""
+
+
+def test_restart_from_saved_point(tmp_path):
+    run = tmp_path / "mini.yaml"
+    run.write_text(cs1_run("mini", "    max_steps: 15"))
     r = subprocess.run([sys.executable, "-m", "vdbvp.cli", "run", str(run), "--out",
                         str(tmp_path / "out"), "--quiet"], capture_output=True, text=True,
                        timeout=300)
@@ -101,18 +105,7 @@ def test_restart_with_another_signature(tmp_path):
     import oracle
     from vdbvp.runs import restart_signature, run_file
     run = tmp_path / "sv.yaml"
-    run.write_text("""
-problem: sv
-fixed: {alpha: 0.456}
-plane:
-  x: {name: phi, min: 0, max: 2*pi}
-  y: {name: eps, min: 0.001, max: 0.999}
-branches:
-  - name: cs1
-    kind: crossing_sliding
-    start: {phi: 2*pi/3, eps: 0.6}
-    locate: {parameter: eps, direction: up}
-""")
+    run.write_text(cs1_run("sv"))
     rec = run_file(run, tmp_path / "out", quiet=True)
     sv = [s for s in rec["branches"][0]["special_points"] if s["type"] == "SV"]
     assert sv, rec["branches"][0]["stopped"]
