@@ -79,6 +79,15 @@ def _cmd_run(args) -> None:
     from .runs import run_file
     rec = run_file(args.file, args.out, quiet=args.quiet, workers=args.workers)
     out = args.out or f"runs/{rec['problem']}"
+    panels = rec.get("panel_records")
+    for panel in panels or [rec]:
+        if panels:
+            print(f"[{panel['problem']}]")
+        _summary(panel)
+    print(f"wrote {out}/run.json, {rec['figure']} in {rec['wall_time']:.1f} s")
+
+
+def _summary(rec: dict) -> None:
     for br in rec["branches"]:
         print(f"{br['name']:6s} {br['points']:4d} points  {br['wall_time']:6.1f} s  "
               f"{1e3 * br['time_per_step']:6.1f} ms/step  ends: {' | '.join(br['stopped'])}")
@@ -87,8 +96,6 @@ def _cmd_run(args) -> None:
         print(f"discovery: {len(rec['branches'])} curves from {d['walks_tried']} walks; "
               f"{len(d['regions'])} regions; unexplained type changes on the "
               f"{d['verify'][0]}x{d['verify'][1]} grid: {len(d['unexplained'])}")
-    print(f"wrote {out}/run.json, {len(rec['branches'])} CSV files, {rec['problem']}.h5, "
-          f"{rec['figure']} in {rec['wall_time']:.1f} s")
 
 
 def _cmd_orbit(args) -> None:

@@ -29,14 +29,20 @@ def _row(args):
     out = []
     for x in xs:
         try:
-            out.append(periodic_orbit(system, dict(fixed, **{xn: x, yn: y}), FAST).orbit_type)
+            o = periodic_orbit(system, dict(fixed, **{xn: x, yn: y}), FAST)
+            out.append((o.orbit_type, o.mean_velocity))
         except VdbvpError:
-            out.append("?")
+            out.append(("?", float("nan")))
     return out
 
 
-def type_grid(system, fixed: dict, plane: dict, nx: int, ny: int, workers: int = 1):
-    """Orbit types at cell centres: (xs, ys, T) with T[j][i] the type at (xs[i], ys[j])."""
+def type_grid(system, fixed: dict, plane: dict, nx: int, ny: int, workers: int = 1,
+              drift: bool = False):
+    """Orbit types at cell centres: (xs, ys, T) with T[j][i] the type at (xs[i], ys[j]).
+
+    With ``drift`` the cells hold the direction of progression instead (sign of the
+    mean velocity): "forward", "backward" or "zero" (|v̄| < 1e-12).
+    """
     ax, ay = plane["x"], plane["y"]
     xs = ax["min"] + (np.arange(nx) + 0.5) * (ax["max"] - ax["min"]) / nx
     ys = ay["min"] + (np.arange(ny) + 0.5) * (ay["max"] - ay["min"]) / ny
@@ -46,7 +52,12 @@ def type_grid(system, fixed: dict, plane: dict, nx: int, ny: int, workers: int =
             rows = list(pool.map(_row, jobs))
     else:
         rows = [_row(j) for j in jobs]
-    return xs, ys, np.array(rows, dtype=object)
+    if drift:
+        T = [[("?" if not np.isfinite(v) else "zero" if abs(v) < 1e-12 else
+               "forward" if v > 0 else "backward") for _, v in row] for row in rows]
+    else:
+        T = [[t for t, _ in row] for row in rows]
+    return xs, ys, np.array(T, dtype=object)
 
 
 def brackets(xs, ys, T, periodic_x: bool) -> list:
@@ -97,7 +108,8 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
     xn, yn = plane["x"]["name"], plane["y"]["name"]
     var_x = next(v for v in system.parameters if v.name == xn)
     period_x = getattr(var_x.domain, "period", None)
-    xs, ys, T = type_grid(system, fixed, plane, *d["grid"], workers=workers)
+    drift = d.get("kind", "sliding") == "zero_drift"
+    xs, ys, T = type_grid(system, fixed, plane, *d["grid"], workers=workers, drift=drift)
     results, curves, tried = [], [], 0
     counters, used = {}, set()
     for br in brackets(xs, ys, T, periodic_x=period_x is not None):
@@ -110,10 +122,11 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
         # walk from the simpler orbit: on the other side the extra segment is the one
         # that vanishes on the curve, a degenerate place to continue from
         walks = [((x1, y1), "up", ta), ((x2, y2), "down", tb)]
-        walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
+        if not drift:
+            walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
         for (sx, sy), direction, _ in walks:
             tried += 1
-            spec = {"name": "?", "kind": "auto", "start": {xn: float(sx), yn: float(sy)},
+            spec = {"name": "?", "kind": "zero_drift" if drift else "auto", "start": {xn: float(sx), yn: float(sy)},
                     "locate": {"parameter": name_axis, "direction": direction},
                     "locate_box": (lo - pad, hi + pad), "max_steps": d.get("max_steps", 400)}
             try:
@@ -122,7 +135,7 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
                 continue
             kind = res["condition"].kind
             prefix = {"crossing_sliding": "cs", "switching_sliding": "ss",
-                      "adding_sliding": "ad"}.get(kind, "c")
+                      "adding_sliding": "ad", "zero_drift": "zd"}.get(kind, "c")
             two = res["continuation"]
             P = np.array([two.params_of(c.u) for c in res["charts"]])
             ix, iy = system.parameter_names.index(xn), system.parameter_names.index(yn)
@@ -140,7 +153,7 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
                 on_result(res)
             break
     fine = d.get("verify", [2 * d["grid"][0], 2 * d["grid"][1]])
-    fxs, fys, FT = type_grid(system, fixed, plane, *fine, workers=workers)
+    fxs, fys, FT = type_grid(system, fixed, plane, *fine, workers=workers, drift=drift)
     missing = [b for b in brackets(fxs, fys, FT, periodic_x=period_x is not None)
                if not crossed(curves, b, period_x)]
     return {"results": results, "grid": (xs, ys, T), "verify_grid": (fxs, fys, FT),

@@ -64,12 +64,32 @@ def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None
 
 def plot_plane(record: dict, out_dir, path) -> None:
     """The curves of a run in its parameter plane, labelled by branch name."""
+    fig, ax = plt.subplots(figsize=(7.5, 5.2))
+    draw_plane(ax, record, out_dir)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+
+
+def plot_panels(records: list, dirs: list, path, title: str) -> None:
+    """Panels of a multi-panel figure side by side."""
+    fig, axes = plt.subplots(1, len(records), figsize=(5.6 * len(records), 4.6), squeeze=False)
+    for ax, rec, d in zip(axes[0], records, dirs):
+        draw_plane(ax, rec, d)
+    fig.suptitle(title, fontsize=11)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def draw_plane(ax, record: dict, out_dir) -> None:
     import csv
     from pathlib import Path
 
     plane = record["plane"]
     xn, yn = plane["x"]["name"], plane["y"]["name"]
-    fig, ax = plt.subplots(figsize=(7.5, 5.2))
     if record.get("discovery"):
         _regions(ax, record["discovery"])
     for k, br in enumerate(record["branches"]):
@@ -99,14 +119,11 @@ def plot_plane(record: dict, out_dir, path) -> None:
     fixed = ", ".join(f"{names.get(k, k)} = {v:.4g}" for k, v in record["fixed"].items())
     ax.set_title(f"{record.get('title') or record['problem']} ({fixed})", fontsize=10)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
 
 
 REGION_COLORS = {"E1": "#fde0dd", "E2": "#deebf7", "E3": "#e5f5e0", "E4": "#fff7bc",
-                 "E5": "#efedf5", "E6": "#f0f0f0"}
+                 "E5": "#efedf5", "E6": "#f0f0f0",
+                 "forward": "#fde0dd", "backward": "#deebf7", "zero": "#ffffff"}
 
 
 def _regions(ax, d: dict) -> None:
@@ -123,5 +140,7 @@ def _regions(ax, d: dict) -> None:
               interpolation="nearest", zorder=0)
     for r in d["regions"]:
         if r["cells"] >= 4:
-            ax.text(r["x"], r["y"], r["type"] if r["type"].startswith("E") else "?",
+            label = {"forward": "forward\nv̄ > 0", "backward": "backward\nv̄ < 0"}.get(
+                r["type"], r["type"] if r["type"].startswith("E") else "?")
+            ax.text(r["x"], r["y"], label,
                     ha="center", va="center", fontsize=11, color="0.25", zorder=1)

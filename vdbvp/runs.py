@@ -311,9 +311,39 @@ def _branch_record(res: dict, csv_name: str, rows: list, labels: list) -> dict:
 
 
 def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
+    """Run a file; a file with ``panels`` runs once per panel into ``<out>/<panel>/``
+    and draws them side by side in ``<out>/<problem>.png``."""
     cfg = load_run(path)
     system = SYSTEMS[cfg.get("system", "vds")]()
-    _check(cfg, system)
+    out = Path(out_dir or Path("runs") / cfg["problem"])
+    if "panels" not in cfg:
+        _check(cfg, system)
+        return _run_one(cfg, system, out, quiet, workers)
+    panel_cfgs = []
+    for i, panel in enumerate(cfg["panels"]):
+        pc = {k: v for k, v in cfg.items() if k != "panels"}
+        pc["fixed"] = dict(cfg["fixed"], **panel["fixed"])
+        pc["problem"] = f"{cfg['problem']}-{panel['name']}"
+        pc["title"] = panel.get("title", f"({panel['name']})")
+        pc["_lines"] = {**cfg["_lines"], **{("fixed", k): cfg["_lines"].get(
+            ("panels", i, "fixed", k), 1) for k in panel["fixed"]}}
+        _check(pc, system)
+        panel_cfgs.append((panel["name"], pc))
+    t0 = time.perf_counter()
+    records = [_run_one(pc, system, out / name, quiet, workers) for name, pc in panel_cfgs]
+    from .plot import plot_panels
+    plot_panels(records, [out / name for name, _ in panel_cfgs], out / f"{cfg['problem']}.png",
+                cfg.get("title", cfg["problem"]))
+    record = {"problem": cfg["problem"], "title": cfg.get("title", ""), "file": cfg["_file"],
+              "versions": _versions(), "panels": [
+                  {"name": name, "dir": name, "fixed": pc["fixed"]} for name, pc in panel_cfgs],
+              "figure": f"{cfg['problem']}.png", "wall_time": time.perf_counter() - t0}
+    write_json(out / "run.json", record)
+    record["panel_records"] = records
+    return record
+
+
+def _run_one(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
     try:
         settings = Collocation(**{**{"adapt": False}, **cfg.get("collocation", {})})
         atlas = dict(cfg.get("atlas", {}))
@@ -322,7 +352,6 @@ def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
         options = AtlasOptions(**atlas)
     except (TypeError, VdbvpError) as exc:
         raise RunError(f"{cfg['_file']}: {exc}")
-    out = Path(out_dir or Path("runs") / cfg["problem"])
     out.mkdir(parents=True, exist_ok=True)
     bar = _progress(quiet)
     record = {"problem": cfg["problem"], "title": cfg.get("title", ""), "file": cfg["_file"],

@@ -66,6 +66,11 @@ RUN_SCHEMA = {
         "collocation": _COLLOCATION,
         "atlas": _ATLAS,
         "branches": {"type": "array", "minItems": 1, "items": _BRANCH},
+        "panels": {"type": "array", "minItems": 1, "items": {
+            "type": "object", "additionalProperties": False, "required": ["name", "fixed"],
+            "properties": {"name": {"type": "string", "pattern": r"^[A-Za-z0-9_\-]+$"},
+                           "title": {"type": "string"},
+                           "fixed": {"type": "object", "additionalProperties": NUMBER}}}},
         "discover": {"type": "object", "additionalProperties": False, "required": ["grid"],
                      "properties": {
                          "grid": {"type": "array", "items": {"type": "integer", "minimum": 2,
@@ -75,6 +80,7 @@ RUN_SCHEMA = {
                                                                "maximum": 400},
                                     "minItems": 2, "maxItems": 2},
                          "max_steps": {"type": "integer", "minimum": 1},
+                         "kind": {"enum": ["sliding", "zero_drift"]},
                          "names": {"type": "object",
                                    "additionalProperties": {"type": "array", "items": NUMBER,
                                                             "minItems": 2, "maxItems": 2}}}},
@@ -155,6 +161,8 @@ def _numbers(data: dict, path: Path, lines: dict) -> dict:
             raise VdbvpError(f"{path}: line {lines.get(where, 1)}: {_where(where)}: {exc}")
 
     data["fixed"] = {k: num(v, ("fixed", k)) for k, v in data["fixed"].items()}
+    for i, panel in enumerate(data.get("panels", [])):
+        panel["fixed"] = {k: num(v, ("panels", i, "fixed", k)) for k, v in panel["fixed"].items()}
     for ax in ("x", "y"):
         for k in ("min", "max"):
             data["plane"][ax][k] = num(data["plane"][ax][k], ("plane", ax, k))
