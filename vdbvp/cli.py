@@ -79,6 +79,9 @@ def _cmd_run(args) -> None:
     from .runs import run_file
     rec = run_file(args.file, args.out, quiet=args.quiet, workers=args.workers)
     out = args.out or f"runs/{rec['problem']}"
+    for o in rec.get("orbits", []):
+        print(f"{o['name']:4s} {o['orbit_type']}: {{{', '.join(o['signature'])}}}  "
+              f"mean velocity {o['mean_velocity']:.10f}")
     panels = rec.get("panel_records")
     for panel in panels or [rec]:
         if panels:
@@ -88,7 +91,7 @@ def _cmd_run(args) -> None:
 
 
 def _summary(rec: dict) -> None:
-    for br in rec["branches"]:
+    for br in rec.get("branches", []):
         print(f"{br['name']:6s} {br['points']:4d} points  {br['wall_time']:6.1f} s  "
               f"{1e3 * br['time_per_step']:6.1f} ms/step  ends: {' | '.join(br['stopped'])}")
     if "discovery" in rec:

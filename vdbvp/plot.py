@@ -21,7 +21,37 @@ def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None
     """v(t) over one period, segments coloured by mode; x(t) over ``periods`` periods."""
     nrows = 2 if periods else 1
     fig, axes = plt.subplots(nrows, 1, figsize=(7, 3.2 * nrows), squeeze=False)
-    ax = axes[0, 0]
+    draw_orbit(axes[:, 0], orbit, periods, title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def plot_orbit_grid(items: list, path, title: str) -> None:
+    """Several orbits (orbit, periods, title) in a grid of panels."""
+    n = len(items)
+    cols = 2 if n > 1 else 1
+    rows_per = 2 if any(p for _, p, _ in items) else 1
+    nrow = (n + cols - 1) // cols
+    fig, axes = plt.subplots(nrow * rows_per, cols, figsize=(7 * cols, 3.0 * nrow * rows_per),
+                             squeeze=False)
+    for k, (orbit, periods, t) in enumerate(items):
+        r, c = divmod(k, cols)
+        draw_orbit(axes[r * rows_per:(r + 1) * rows_per, c], orbit, periods, t)
+    for k in range(n, nrow * cols):
+        r, c = divmod(k, cols)
+        for ax in axes[r * rows_per:(r + 1) * rows_per, c]:
+            ax.axis("off")
+    fig.suptitle(title, fontsize=12)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def draw_orbit(axes, orbit, periods=None, title=None) -> None:
+    ax = axes[0]
     kv = 0  # velocity is the first state
     seen = set()
     for k, seg in enumerate(orbit.segments):
@@ -47,7 +77,7 @@ def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None
     ax.set_title(f"{head}\n{orbit.orbit_type}: {{{', '.join(orbit.signature)}}}, "
                  f"v̄ = {orbit.mean_velocity:.6g}", fontsize=10)
     if periods:
-        ax2 = axes[1, 0]
+        ax2 = axes[1]
         t = np.linspace(0, periods * orbit.period, 200 * periods)
         ax2.plot(t, orbit.displacement(t), color="k", lw=1.5)
         ax2.plot(t, orbit.mean_velocity * t, color="0.5", ls="--", lw=1, label="v̄ t")
@@ -56,10 +86,8 @@ def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None
         ax2.set_xlim(0, t[-1])
         ax2.legend(loc="best", fontsize=8)
         ax2.set_title(f"progression over {periods} periods", fontsize=10)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    elif len(axes) > 1:
+        axes[1].axis("off")
 
 
 def plot_plane(record: dict, out_dir, path) -> None:

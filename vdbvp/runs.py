@@ -316,6 +316,8 @@ def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
     cfg = load_run(path)
     system = SYSTEMS[cfg.get("system", "vds")]()
     out = Path(out_dir or Path("runs") / cfg["problem"])
+    if "orbits" in cfg:
+        return _run_orbits(cfg, system, out)
     if "panels" not in cfg:
         _check(cfg, system)
         return _run_one(cfg, system, out, quiet, workers)
@@ -340,6 +342,41 @@ def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
               "figure": f"{cfg['problem']}.png", "wall_time": time.perf_counter() - t0}
     write_json(out / "run.json", record)
     record["panel_records"] = records
+    return record
+
+
+def _run_orbits(cfg: dict, system, out: Path) -> dict:
+    """Orbit figures (Figs. 2, 4, 9): each orbit by simulation, re-solved by collocation."""
+    from .bvp import solve_orbit
+    from .plot import plot_orbit, plot_orbit_grid
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    items = []
+    for i, o in enumerate(cfg["orbits"]):
+        params = {"eps": o["eps"], "alpha": o["alpha"], "phi": o["phi"]}
+        try:
+            system.parameter_vector(params)
+        except VdbvpError as exc:
+            raise RunError(f"{cfg['_file']}: line {cfg['_lines'].get(('orbits', i), 1)}: "
+                           f"orbits[{i}]: {exc}")
+        sim = periodic_orbit(system, params)
+        col = solve_orbit(system, params, guess=sim)
+        name = o["name"]
+        plot_orbit(sim, out / f"{name}.png", periods=o.get("periods"), title=o.get("title"))
+        rec = {"name": name, "title": o.get("title", ""), **sim.as_dict(),
+               "switch_times": sim.switch_times,
+               "collocation": {"signature": col.signature, "switch_times": col.switch_times,
+                               "mean_velocity": col.mean_velocity,
+                               "error_estimate": col.info.get("error_estimate")},
+               "figure": f"{name}.png"}
+        write_json(out / f"{name}.json", rec)
+        items.append((rec, sim, o))
+    plot_orbit_grid([(sim, o.get("periods"), o.get("title") or o["name"]) for _, sim, o in items],
+                    out / f"{cfg['problem']}.png", cfg.get("title", cfg["problem"]))
+    record = {"problem": cfg["problem"], "title": cfg.get("title", ""), "file": cfg["_file"],
+              "versions": _versions(), "orbits": [r for r, _, _ in items],
+              "figure": f"{cfg['problem']}.png", "wall_time": time.perf_counter() - t0}
+    write_json(out / "run.json", record)
     return record
 
 

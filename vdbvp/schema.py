@@ -55,7 +55,7 @@ _BRANCH = {"type": "object", "additionalProperties": False,
 
 RUN_SCHEMA = {
     "type": "object", "additionalProperties": False,
-    "required": ["problem", "fixed", "plane"],
+    "required": ["problem"],
     "properties": {
         "problem": {"type": "string", "pattern": r"^[A-Za-z0-9_\-]+$"},
         "title": {"type": "string"},
@@ -66,6 +66,13 @@ RUN_SCHEMA = {
         "collocation": _COLLOCATION,
         "atlas": _ATLAS,
         "branches": {"type": "array", "minItems": 1, "items": _BRANCH},
+        "orbits": {"type": "array", "minItems": 1, "items": {
+            "type": "object", "additionalProperties": False,
+            "required": ["name", "eps", "alpha", "phi"],
+            "properties": {"name": {"type": "string", "pattern": r"^[A-Za-z0-9_\-]+$"},
+                           "title": {"type": "string"}, "eps": NUMBER, "alpha": NUMBER,
+                           "phi": NUMBER, "periods": {"type": "integer", "minimum": 1,
+                                                      "maximum": 100}}}},
         "panels": {"type": "array", "minItems": 1, "items": {
             "type": "object", "additionalProperties": False, "required": ["name", "fixed"],
             "properties": {"name": {"type": "string", "pattern": r"^[A-Za-z0-9_\-]+$"},
@@ -160,6 +167,15 @@ def _numbers(data: dict, path: Path, lines: dict) -> dict:
         except ValueError as exc:
             raise VdbvpError(f"{path}: line {lines.get(where, 1)}: {_where(where)}: {exc}")
 
+    for i, orb in enumerate(data.get("orbits", [])):
+        for k in ("eps", "alpha", "phi"):
+            orb[k] = num(orb[k], ("orbits", i, k))
+    if "orbits" in data:
+        data["_lines"], data["_file"] = lines, str(path)
+        return data
+    for key in ("fixed", "plane"):
+        if key not in data:
+            raise VdbvpError(f"{path}: line 1: top level: '{key}' is required (or give orbits)")
     data["fixed"] = {k: num(v, ("fixed", k)) for k, v in data["fixed"].items()}
     for i, panel in enumerate(data.get("panels", [])):
         panel["fixed"] = {k: num(v, ("panels", i, "fixed", k)) for k, v in panel["fixed"].items()}
