@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from . import __version__
@@ -72,7 +73,29 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--workers", type=_positive_int, default=1,
                      help="processes for the type grids of a discover run (default 1)")
     run.set_defaults(func=_cmd_run)
+    rep = sub.add_parser("reproduce", help="every run file in problems/ and the claims report",
+                         description="Run every file in problems/ (in parallel processes) and "
+                                     "write the table of the paper's claims.")
+    rep.add_argument("--out", metavar="DIR", default="runs/reproduce",
+                     help="output folder (default runs/reproduce)")
+    rep.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
+                     help="processes (default: the number of cores)")
+    rep.add_argument("--report", metavar="FILE.md", help="also write the report here "
+                     "(the committed one is docs/reproduction.md)")
+    rep.set_defaults(func=_cmd_reproduce)
     return parser
+
+
+def _cmd_reproduce(args) -> None:
+    from pathlib import Path
+
+    from .reproduce import reproduce
+    res = reproduce(Path(args.out), args.workers, Path(args.report) if args.report else None)
+    rows = res["claims"]
+    for r in rows:
+        print(f"{r['verdict']:15s} {r['claim']}: paper {r['paper']}, ours {r['ours']}")
+    print(f"{len(rows)} claims; wrote {args.out}/reproduction.md in "
+          f"{res['times']['_total']:.1f} s with {args.workers} worker(s)")
 
 
 def _cmd_run(args) -> None:
