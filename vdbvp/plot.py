@@ -169,6 +169,6 @@ def _regions(ax, d: dict) -> None:
     for r in d["regions"]:
         if r["cells"] >= 4:
             label = {"forward": "forward\nv̄ > 0", "backward": "backward\nv̄ < 0"}.get(
-                r["type"], r["type"] if r["type"].startswith("E") else "?")
+                r["type"], r["type"].replace("other: ", "").replace("-", "\n"))
             ax.text(r["x"], r["y"], label,
                     ha="center", va="center", fontsize=11, color="0.25", zorder=1)

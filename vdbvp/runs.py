@@ -444,6 +444,7 @@ def _run_one(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
     from .plot import plot_plane
     plot_plane(record, out, out / f"{cfg['problem']}.png")
     record["figure"] = f"{cfg['problem']}.png"
+    record["wall_time"] = time.perf_counter() - t0     # grids, curves and figure
     write_json(out / "run.json", record)
     return record
 
