@@ -127,24 +127,46 @@ def claims(out: Path, root: Path) -> list:
     # Fig. 5: areas as alpha grows
     f5 = {p["name"]: _json(out / "fig5" / p["dir"] / "run.json")["discovery"]["areas"]
           for p in _json(out / "fig5" / "run.json")["panels"]}
+    ref5 = {k: _oracle_areas(orc, alpha=al) for k, al in (("a", 0.2), ("b", 0.45), ("c", 0.7))} \
+        if orc else None
+
+    def monotone(a, trend):
+        return all(x > y for x, y in zip(a, a[1:])) if trend == "shrinks" else \
+            all(x < y for x, y in zip(a, a[1:]))
     for t, trend in (("E3", "shrinks"), ("E6", "shrinks"), ("E1", "expands"), ("E2", "expands"),
                      ("E4", "expands"), ("E5", "expands")):
         a = [f5[k].get(t, 0.0) for k in ("a", "b", "c")]
-        mono = all(x > y for x, y in zip(a, a[1:])) if trend == "shrinks" else \
-            all(x < y for x, y in zip(a, a[1:]))
+        check = "-"
+        if ref5:
+            b = [ref5[k].get(t, 0.0) for k in ("a", "b", "c")]
+            check = "oracle, 16x10 grid: " + ", ".join(f"{x:.3f}" for x in b) + \
+                (" (same trend)" if monotone(b, trend) else " (OTHER TREND)")
         add(f"Fig. 5: region {t} {trend} as alpha = 0.2, 0.45, 0.7", trend,
-            "areas " + ", ".join(f"{x:.3f}" for x in a), "area of the 32x20 type grid", mono)
+            "areas " + ", ".join(f"{x:.3f}" for x in a), check, monotone(a, trend))
 
     # Fig. 6 and 7: which of E1/E2 exist
     def present(fig, panel):
         return {r["type"] for r in _json(out / fig / panel / "run.json")["discovery"]["regions"]}
+
+    def confirm(fig, panel, wanted):
+        """Independent: the oracle's type at each wanted region's label point."""
+        if not orc:
+            return "-"
+        rec = _json(out / fig / panel / "run.json")
+        xn, yn = rec["plane"]["x"]["name"], rec["plane"]["y"]["name"]
+        got = []
+        for r in rec["discovery"]["regions"]:
+            if r["type"] in wanted:
+                p = dict(rec["fixed"], **{xn: r["x"], yn: r["y"]})
+                got.append(f"{r['type']}->{orc.periodic_orbit(p['eps'], p['alpha'], p['phi'])['orbit_type']}")
+        return "oracle at the region points: " + (", ".join(got) or "none")
     s6 = {k: present("fig6", k) for k in "abc"}
     add("Fig. 6(a), phi = pi/3: E2 exists, E1 does not", "E2 yes, E1 no",
         f"E2 {'yes' if 'E2' in s6['a'] else 'no'}, E1 {'yes' if 'E1' in s6['a'] else 'no'}",
-        "types on the 24x20 grid", "E2" in s6["a"] and "E1" not in s6["a"])
+        confirm("fig6", "a", ("E1", "E2")), "E2" in s6["a"] and "E1" not in s6["a"])
     for k, ph in (("b", "2pi/3"), ("c", "4pi/3")):
         add(f"Fig. 6({k}), phi = {ph}: E1 exists", "yes", "yes" if "E1" in s6[k] else "no",
-            "types on the 24x20 grid", "E1" in s6[k])
+            confirm("fig6", k, ("E1",)), "E1" in s6[k])
     ss = [b for b in _json(out / "fig6" / "b" / "run.json")["branches"] if b["kind"] ==
           "switching_sliding"]
     add("Fig. 6(b): a switching-sliding curve ss1", "ss1", ss[0]["name"] if ss else "none",
@@ -153,15 +175,15 @@ def claims(out: Path, root: Path) -> list:
     a7 = {k: _json(out / "fig7" / k / "run.json")["discovery"]["areas"] for k in "abc"}
     add("Fig. 7(a), eps = 0.4: no E1, no E2", "none",
         ", ".join(sorted(t for t in s7["a"] if t in ("E1", "E2"))) or "none",
-        "types on the 32x20 grid", not ({"E1", "E2"} & s7["a"]))
+        "types on the 32x20 grid (simulator)", not ({"E1", "E2"} & s7["a"]))
     add("Fig. 7(b), eps = 0.6: E1 and E2 appear", "both",
         ", ".join(sorted(t for t in s7["b"] if t in ("E1", "E2"))) or "none",
-        "types on the 32x20 grid", {"E1", "E2"} <= s7["b"])
+        confirm("fig7", "b", ("E1", "E2")), {"E1", "E2"} <= s7["b"])
     grow = all(a7["c"].get(t, 0) > a7["b"].get(t, 0) for t in ("E1", "E2"))
     add("Fig. 7(c), eps = 0.8: E1 and E2 expand", "expand",
         "areas E1 {:.3f} -> {:.3f}, E2 {:.3f} -> {:.3f}".format(
             a7["b"].get("E1", 0), a7["c"].get("E1", 0), a7["b"].get("E2", 0), a7["c"].get("E2", 0)),
-        "area of the 32x20 type grid", grow)
+        "area of the 32x20 type grid (simulator)", grow)
 
     # Sec. 4.2 and Figs. 8, 9, 10: drift
     f8 = _json(out / "fig8" / "run.json")
@@ -209,17 +231,35 @@ def claims(out: Path, root: Path) -> list:
         "-", f9["a"]["mean_velocity"] > 0)
     add("Fig. 9(b) eps 0.5, phi 3pi/2: backward", "v̄ < 0", f"{f9['b']['mean_velocity']:.6f}",
         "-", f9["b"]["mean_velocity"] < 0)
-    zd = [r for b in f8["branches"] for r in _rows(out / "fig8", b["name"])]
-    near = min(zd, key=lambda r: abs(r["eps"] - 0.4271))
+    cands = []                            # the curves through eps = 0.4271, interpolated
+    for b in f8["branches"]:
+        rs = sorted(_rows(out / "fig8", b["name"]), key=lambda r: r["eps"])
+        es = [r["eps"] for r in rs]
+        if es[0] < 0.4271 < es[-1] and abs(rs[0]["phi"] - rs[-1]["phi"]) < 1:
+            cands.append(float(np.interp(0.4271, es, [r["phi"] for r in rs])))
+    curve_phi = min(cands, key=lambda p: abs(p - 1.1121)) if cands else float("nan")
     check = "-"
     if orc:
         ph = brentq(lambda p: orc.periodic_orbit(0.4271, 0.456, p)["mean_velocity"], 1.0, 1.3,
                     xtol=1e-13)
         check = f"oracle: v̄ = 0 at phi = {ph:.7f}"
     add("Fig. 9(c): (eps, phi) = (0.4271, 1.1121) has zero drift", "1.1121",
-        f"v̄ = {f9['c']['mean_velocity']:.1e}; fig8 curve at eps {near['eps']:.4f}: "
-        f"phi {near['phi']:.5f}", check, abs(f9["c"]["mean_velocity"]) < 1e-5)
+        f"v̄ = {f9['c']['mean_velocity']:.1e}; fig8 curve at eps 0.4271: phi {curve_phi:.5f}",
+        check, abs(curve_phi - 1.1121) < 5e-5)
     return rows
+
+
+def _oracle_areas(orc, alpha: float, nx: int = 16, ny: int = 10) -> dict:
+    """Areas of the orbit types in (phi, eps) by the closed form, on cell centres."""
+    xs = (np.arange(nx) + 0.5) * 2 * PI / nx
+    ys = 0.001 + (np.arange(ny) + 0.5) * 0.998 / ny
+    cell = (2 * PI / nx) * (0.998 / ny)
+    out = {}
+    for y in ys:
+        for x in xs:
+            t = orc.periodic_orbit(y, alpha, x)["orbit_type"]
+            out[t] = out.get(t, 0.0) + cell
+    return out
 
 
 def report(rows: list, times: dict, workers: int, machine: str) -> str:

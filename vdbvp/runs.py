@@ -10,9 +10,6 @@ run.json, one CSV per branch, <problem>.h5 with full solutions, <problem>.png.
 
 from __future__ import annotations
 
-import csv
-import io
-import math
 import os
 import platform
 import sys
@@ -26,10 +23,11 @@ from .atlas import AtlasOptions
 from .bvp import SignatureProblem
 from .collocation import Collocation
 from .conditions import adding_sliding, crossing_sliding, switching_sliding, zero_drift
-from .continuation import Continuation, margin_kind
+from .continuation import Continuation
 from .errors import VdbvpError
-from .io import atomic_path, write_json, write_text
+from .io import write_json, write_text
 from .model import Periodic
+from .outputs import branch_record, csv_text, rows_of, write_h5
 from .schema import _where, load_run
 from .simulate import periodic_orbit
 from .systems import SYSTEMS
@@ -244,72 +242,6 @@ def _start_vector(one: Continuation, two: Continuation, hit, split_t):
     return w
 
 
-# ------------------------------------------------------------------ output
-def _rows(res: dict, system) -> list:
-    two = res["continuation"]
-    names = system.parameter_names
-    per = {v.name: v.domain.period for v in system.parameters if isinstance(v.domain, Periodic)}
-    rows = []
-    for step, ch in enumerate(res["charts"]):
-        p = two.params_of(ch.u)
-        row = {}
-        for n, v in zip(names, p):
-            row[n] = float(v % per[n]) if n in per else float(v)
-        row["mean_velocity"] = float(two.mean_of(ch.u))
-        row["label"] = ch.label
-        row["step"] = step
-        rows.append(row)
-    return rows
-
-
-def _csv_text(rows: list) -> str:
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: (f"{v:.15g}" if isinstance(v, float) else v) for k, v in r.items()})
-    return buf.getvalue()
-
-
-def _write_h5(path: Path, results: list, system) -> None:
-    import h5py
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["system"] = system.name
-            f.attrs["parameters"] = ",".join(system.parameter_names)
-            for res in results:
-                two = res["continuation"]
-                g = f.create_group(res["branch"]["name"])
-                g.attrs["signature"] = ",".join(res["signature"])
-                g.attrs["splits"] = ",".join(str(s) for s in two.problem.splits)
-                g.attrs["condition"] = res["condition"].name
-                U = np.array([ch.u for ch in res["charts"]])
-                g.create_dataset("w", data=U[:, : two.bvp.nw])
-                g.create_dataset("params", data=np.array([two.params_of(ch.u)
-                                                          for ch in res["charts"]]))
-                g.create_dataset("labels", data=np.array([ch.label or "-" for ch in res["charts"]],
-                                                         dtype="S8"))
-                for i, m in enumerate(two.bvp.meshes):
-                    g.create_dataset(f"mesh{i}", data=m.mesh)
-                g.attrs["ncol"] = two.bvp.meshes[0].d
-
-
-def _branch_record(res: dict, csv_name: str, rows: list, labels: list) -> dict:
-    two = res["continuation"]
-    br = res["branch"]
-    steps = [h.wall_time / max(1, len(h.charts) - 1) for h in res["halves"]]
-    return {"name": br["name"], "kind": br["kind"], "condition": res["condition"].name,
-            "condition_description": res["condition"].description,
-            "signature": res["signature"],
-            "splits": list(two.problem.splits),
-            "fixed_parameters": dict(two.fixed), "free_parameters": list(two.free),
-            "start": br["start"], "located": res["locate"],
-            "csv": csv_name, "points": len(rows), "special_points": labels,
-            "stopped": [h.stop for h in res["halves"]],
-            "wall_time": res["wall_time"], "time_per_step": float(np.mean(steps)),
-            "label_at": br.get("label")}
-
-
 def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
     """Run a file; a file with ``panels`` runs once per panel into ``<out>/<panel>/``
     and draws them side by side in ``<out>/<problem>.png``."""
@@ -400,7 +332,7 @@ def _run_one(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
 
     def save(res):
         br = res["branch"]
-        rows = _rows(res, system)
+        rows = rows_of(res, system)
         labels = []
         for row, ch in zip(rows, res["charts"]):
             if ch.label:
@@ -409,10 +341,10 @@ def _run_one(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
                                "step": row["step"], **{n: row[n] for n in system.parameter_names},
                                "mean_velocity": row["mean_velocity"]})
         csv_name = f"{br['name']}.csv"
-        write_text(out / csv_name, _csv_text(rows))
+        write_text(out / csv_name, csv_text(rows))
         results.append(res)
-        record["branches"].append(_branch_record(res, csv_name, rows, labels))
-        _write_h5(out / f"{cfg['problem']}.h5", results, system)
+        record["branches"].append(branch_record(res, csv_name, rows, labels))
+        write_h5(out / f"{cfg['problem']}.h5", results, system)
         record["wall_time"] = time.perf_counter() - t0
         write_json(out / "run.json", record)
 
@@ -435,7 +367,7 @@ def _run_one(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
         rank = {n: i for i, n in enumerate(order)}
         record["branches"].sort(key=lambda b: rank.get(b["name"], len(order)))
         results.sort(key=lambda r: rank.get(r["branch"]["name"], len(order)))
-        _write_h5(out / f"{cfg['problem']}.h5", results, system)
+        write_h5(out / f"{cfg['problem']}.h5", results, system)
     else:
         for br in cfg["branches"]:
             bar.set_description(br["name"])
@@ -460,82 +392,3 @@ def _progress(quiet: bool):
     from tqdm import tqdm
     return tqdm(total=None, unit="step", file=sys.stderr, delay=1.0, disable=quiet,
                 dynamic_ncols=True)
-
-
-def periods_wrap(values: np.ndarray, period: float = 2 * math.pi) -> list:
-    """Split a wrapped periodic coordinate where it jumps (for drawing)."""
-    cuts = np.where(np.abs(np.diff(values)) > period / 2)[0] + 1
-    return np.split(np.arange(len(values)), cuts)
-
-
-def load_solution(h5_path, branch: str, step: int, settings: Collocation | None = None):
-    """A saved point of a run as a BVPSolution (restart, as COCO's ``coll_read_solution``).
-
-    ``step`` is the row of the branch's CSV (labelled points are listed with
-    their step in run.json). The solution can start another continuation, e.g.
-    with another condition: ``Continuation(sol.bvp.problem, ..., meshes=sol.bvp.meshes)``.
-    """
-    import h5py
-
-    from .bvp import BVPSolution, DiscreteBVP
-    from .collocation import SegmentMesh
-    with h5py.File(h5_path, "r") as f:
-        if branch not in f:
-            raise RunError(f"{h5_path}: no branch {branch!r} (branches: {', '.join(f)})")
-        g = f[branch]
-        system = SYSTEMS[f.attrs["system"]]()
-        rows = g["w"].shape[0]
-        if not 0 <= step < rows:
-            raise RunError(f"{h5_path}: branch {branch} has steps 0..{rows - 1}, not {step}")
-        sig = g.attrs["signature"].split(",")
-        splits = [int(s) for s in g.attrs["splits"].split(",") if s]
-        ncol = int(g.attrs["ncol"])
-        meshes = []
-        i = 0
-        while f"mesh{i}" in g:
-            meshes.append(SegmentMesh(len(system.states), g[f"mesh{i}"][()], ncol))
-            i += 1
-        w, p = g["w"][step], g["params"][step]
-    problem = SignatureProblem(system, sig, splits)
-    settings = settings or Collocation(ntst=meshes[0].ntst, ncol=ncol, adapt=False)
-    bvp = DiscreteBVP(problem, settings, meshes)
-    return BVPSolution(bvp, np.asarray(w), np.asarray(p))
-
-
-def restart_signature(sol, signature: list, drop_tol: float = 1e-6, settings=None):
-    """Restart a saved solution with another signature (COCO's restart constructors).
-
-    Segments of ``sol`` shorter than ``drop_tol`` (a stick phase that shrank to
-    zero at an SV point, say) are dropped; the remaining ones must match
-    ``signature`` in cyclic order. Returns the BVPSolution of the new signature at
-    the same parameters, solved by IPOPT.
-    """
-    from .bvp import SignatureProblem, discretize
-    sysm = sol.bvp.system
-    orbit = sol.to_orbit(anchored=False)
-    kept = [s for s in orbit.segments if s.duration > drop_tol]
-    names = [s.triplet for s in kept]
-    for r in range(len(names)):
-        if names[r:] + names[:r] == list(signature):
-            kept = kept[r:] + kept[:r]
-            break
-    else:
-        raise RunError(f"cannot restart {sol.bvp.problem.signature} as {signature}: after "
-                       f"dropping segments shorter than {drop_tol:g} the orbit is {names}")
-    problem = SignatureProblem(sysm, signature)
-    bvp = discretize(problem, settings or sol.bvp.settings)
-    n, k = len(sysm.states), bvp.k_phase
-    w = np.zeros(bvp.nw)
-    shift = 0.0
-    for i, (m, s) in enumerate(zip(bvp.meshes, kept)):
-        if i and s.t_start < kept[i - 1].t_start:
-            shift = bvp.period                       # rotated past the end: next period
-        o = bvp.offsets[i]
-
-        def state(tau, s=s, shift=shift):
-            y = np.array(s.states(s.t_start + tau * s.duration)[:n])
-            y[k] += shift
-            return y
-        w[o: o + m.nvar] = m.pack(state)
-        w[o + m.nvar] = s.duration
-    return bvp.solve(sol.params, w)
