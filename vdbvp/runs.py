@@ -43,7 +43,7 @@ def _check(cfg: dict, system) -> None:
     names = system.parameter_names
 
     def fail(where, msg):
-        raise RunError(f"{f}: line {lines.get(where, 1)}: {_where(where)}: {msg}")
+        raise RunError(f"{f}: line {lines.get(where, 1)}: {_where(where) or 'top level'}: {msg}")
     for k in cfg["fixed"]:
         if k not in names:
             fail(("fixed", k), f"unknown parameter {k!r} (parameters: {', '.join(names)})")
