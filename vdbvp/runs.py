@@ -61,7 +61,7 @@ def _check(cfg: dict, system) -> None:
     if rest:
         fail(("fixed",), f"parameter {rest[0]!r} must be fixed or a plane axis")
     if ("branches" in cfg) == ("discover" in cfg):
-        fail((), "give either branches (seeded curves) or discover (automatic), not "
+        fail((), "give either 'branches' (seeded curves) or 'discover' (automatic), not "
                  + ("both" if "branches" in cfg else "neither"))
     seen = set()
     for i, br in enumerate(cfg.get("branches", [])):
