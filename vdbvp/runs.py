@@ -61,8 +61,8 @@ def _check(cfg: dict, system) -> None:
     if rest:
         fail(("fixed",), f"parameter {rest[0]!r} must be fixed or a plane axis")
     if ("branches" in cfg) == ("discover" in cfg):
-        fail((), "give either 'branches' (seeded curves) or 'discover' (automatic), not "
-                 + ("both" if "branches" in cfg else "neither"))
+        fail((), "give only one of 'branches' and 'discover'" if "branches" in cfg else
+             "'branches' (seeded curves) or 'discover' (automatic) is required")
     seen = set()
     for i, br in enumerate(cfg.get("branches", [])):
         if br["name"] in seen:
