@@ -63,6 +63,7 @@ class Monitor:
     label: str
     terminal: bool = False
     value: float = 0.0
+    grace: int = 0                  # steps before its sign changes count (it starts at 0)
 
 
 @dataclass
@@ -278,6 +279,8 @@ class Atlas:
             else:
                 for mo in m.monitors:
                     v, v0 = mo.fn(u) - mo.value, mon_prev[mo.name]
+                    if step < mo.grace:
+                        continue
                     if np.isfinite(v) and np.isfinite(v0) and v0 != 0 and np.sign(v) != np.sign(v0):
                         events.append((mo.label, mo.terminal, mo, mo.name))
                 for k, i in m.coords.items():

@@ -127,20 +127,21 @@ class Continuation:
             self._cache = {key: self._node_margins(u[: self.bvp.nw], self.params_of(u))}
         return self._cache[key]
 
-    def watch_margins(self, u0: np.ndarray, held_tol: float = 1e-6) -> None:
+    def watch_margins(self, u0: np.ndarray, held_tol: float = 1e-6, grace: int = 0) -> None:
         """Monitor every admissibility margin present at ``u0`` (terminal if configured).
 
         Margins already zero at ``u0`` are the ones the conditions hold at zero
         (the bifurcation being continued): they are not watched.
         """
         for key, m in self.margins(u0).items():
-            if not np.isfinite(m.value) or abs(m.value) < held_tol:
+            if not np.isfinite(m.value) or (abs(m.value) < held_tol and not grace):
                 continue
             kind = margin_kind(key[1])
             self.manifold.monitors.append(Monitor(
                 f"seg{key[0]} {m.triplet}: {key[1]}",
                 lambda u, key=key: self.margins(u).get(key, _NAN).value,
-                LABELS[kind], terminal=self.stop_on_inadmissible))
+                LABELS[kind], terminal=self.stop_on_inadmissible,
+                grace=grace if abs(m.value) < held_tol else 0))
 
     def watch(self, name: str, fn, label: str, value: float = 0.0, terminal: bool = False):
         self.manifold.monitors.append(Monitor(name, fn, label, terminal, value))

@@ -151,6 +151,22 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
             results.append(res)
             if on_result:
                 on_result(res)
+            # where a segment of this curve's orbit vanished, switch signature and go on
+            for nxt in switch_at_vanishing(res, cfg, system, settings, options, progress):
+                Q = np.array([nxt["continuation"].params_of(c.u) for c in nxt["charts"]])
+                qx = Q[:, ix] % period_x if period_x else Q[:, ix]
+                if _duplicate((qx, Q[:, iy]), curves, plane, period_x):
+                    continue
+                kind2 = nxt["condition"].kind
+                p2 = {"crossing_sliding": "cs", "switching_sliding": "ss",
+                      "adding_sliding": "ad", "zero_drift": "zd"}.get(kind2, "c")
+                nxt["branch"]["name"] = _name_for((qx, Q[:, iy]), p2, d.get("names", {}), used,
+                                                  counters, plane, period_x)
+                used.add(nxt["branch"]["name"])
+                curves.append((qx, Q[:, iy]))
+                results.append(nxt)
+                if on_result:
+                    on_result(nxt)
             break
     fine = d.get("verify", [2 * d["grid"][0], 2 * d["grid"][1]])
     fxs, fys, FT = type_grid(system, fixed, plane, *fine, workers=workers, drift=drift)
@@ -158,6 +174,96 @@ def discover(cfg: dict, system, settings, options, progress=None, workers: int =
                if not crossed(curves, b, period_x)]
     return {"results": results, "grid": (xs, ys, T), "verify_grid": (fxs, fys, FT),
             "unexplained": missing, "walks_tried": tried}
+
+
+def switch_at_vanishing(res: dict, cfg, system, settings, options, progress=None) -> list:
+    """Curves that continue ``res`` past an end where a segment's duration vanished.
+
+    The end solution is restarted without that segment (``restart_signature``), the
+    same condition is re-indexed onto the shorter signature and continued; only
+    the direction whose orbit stays admissible is kept. Its first point is
+    labelled C2 (the codimension-two point where the two curves meet).
+    """
+    import re
+
+    from .conditions import crossing_sliding, switching_sliding, zero_drift
+    from .continuation import Continuation
+    from .restart import restart_signature
+    from .runs import _boxes
+    two, cond = res["continuation"], res["condition"]
+    if two.problem.splits or cond.kind not in ("crossing_sliding", "switching_sliding",
+                                               "zero_drift"):
+        return []
+    axes = [cfg["plane"][a]["name"] for a in ("x", "y")]
+    out = []
+    for half in res["halves"]:
+        end = half.charts[-1]
+        sol = two.solution(end.u)
+        T = sol.durations
+        d = int(np.argmin(T))
+        if T[d] > 1e-6 or len(two.problem.signature) < 3:
+            continue
+        sig = [t for i, t in enumerate(two.problem.signature) if i != d]
+        if cond.kind == "zero_drift":
+            new = zero_drift()
+        else:
+            m = re.search(r"\((\w+) at start of segment (\d+)\)", cond.name)
+            ev, seg = m.group(1), int(m.group(2))
+            if seg - 1 == d:
+                continue
+            seg2 = seg - 1 if d < seg - 1 else seg
+            new = (crossing_sliding if cond.kind == "crossing_sliding" else
+                   switching_sliding)(seg2, ev, "start")
+        try:
+            start = restart_signature(sol, sig)
+            nxt = Continuation(start.bvp.problem, axes, dict(cfg["fixed"]), [new], settings,
+                               options, _boxes(cfg, system, axes))
+            where = start.params
+            w0 = start.w
+            u0 = nxt.u_of(w0, where)
+            # margins that are zero at the switch are watched too, after two steps:
+            # one of them is held by the condition, the others end the new curve
+            held = {k for k, m in nxt.margins(u0).items() if abs(m.value) < 1e-6}
+            nxt.watch_margins(u0, grace=2)
+            cond_key = next((mo.name for mo in nxt.manifold.monitors
+                             if mo.grace and _holds(nxt, mo, new)), None)
+            nxt.manifold.monitors[:] = [mo for mo in nxt.manifold.monitors if mo.name != cond_key]
+            best = None
+            for sign in (-1, 1):
+                br = nxt.run(nxt.start(w0, where, {axes[0]: sign}), progress=progress)
+                if len(br.charts) < 4:
+                    continue
+                probe = nxt.margins(br.charts[2].u)
+                if any(probe[k].value < -1e-9 for k in held if k in probe and
+                       f"seg{k[0]} {probe[k].triplet}: {k[1]}" != cond_key):
+                    continue              # that way the shorter signature is no orbit
+                if best is None or len(br.charts) > len(best.charts):
+                    best = br
+        except VdbvpError:
+            continue
+        if best is None:
+            continue
+        best.charts[0].label, best.charts[0].note = "C2", "signature switch"
+        spec = {"name": "?", "kind": new.kind, "start": {a: where[a] for a in axes},
+                "switched_from": res["branch"]["name"], "found_between": ["C2", "C2"]}
+        out.append({"branch": spec, "continuation": nxt, "charts": best.charts,
+                    "halves": [best], "locate": {"stop": "signature switch", "point": where,
+                                                 "steps": 0},
+                    "condition": new, "signature": start.bvp.problem.signature,
+                    "wall_time": best.wall_time})
+    return out
+
+
+def _holds(cont, monitor, cond) -> bool:
+    """Is this zero margin the one the condition holds (its guard at the same boundary)?"""
+    import re
+    m = re.search(r"at start of segment (\d+)", cond.name)
+    if not m:
+        return False
+    seg = int(m.group(1))
+    nseg = len(cont.problem.triplets)
+    before = (seg - 2) % nseg + 1        # the guard sits at the end of the previous segment
+    return monitor.name.startswith(f"seg{before} ") and "guard" in monitor.name
 
 
 def _scaled_distance(x, y, curve, plane, period_x) -> float:
