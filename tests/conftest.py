@@ -23,3 +23,28 @@ PAPER_POINTS = {
 def vds():
     from vdbvp.systems import VDS
     return VDS
+
+
+def draw_by_type(seed: int, per_type: int, eps_range: dict, max_draws: int):
+    """``per_type`` random (eps, alpha, phi, oracle orbit) of each orbit type.
+
+    Each draw targets a type still short of its quota (through its eps range);
+    the point is kept for whatever type the oracle finds, if that type still
+    needs points. Points are not filtered otherwise.
+    """
+    import numpy as np
+
+    import oracle
+    rng = np.random.default_rng(seed)
+    sample = {t: [] for t in eps_range}
+    for k in range(max_draws):
+        short = [t for t in eps_range if len(sample[t]) < per_type]
+        if not short:
+            return sample
+        lo, hi = eps_range[short[k % len(short)]]
+        p = (float(rng.uniform(lo, hi)), float(rng.uniform(0, 1)),
+             float(rng.uniform(0, 2 * math.pi)))
+        ref = oracle.periodic_orbit(*p)
+        if ref["orbit_type"] in short:
+            sample[ref["orbit_type"]].append((*p, ref))
+    raise RuntimeError(f"sample quota not met: { {t: len(s) for t, s in sample.items()} }")

@@ -33,7 +33,7 @@ import pytest
 from scipy.optimize import brentq
 
 import oracle
-from conftest import ALPHA, PAPER_POINTS
+from conftest import ALPHA, PAPER_POINTS, draw_by_type
 from vdbvp.admissibility import admissibility
 from vdbvp.bvp import SignatureProblem, discretize, solve_accurate
 from vdbvp.collocation import Collocation, SegmentMesh
@@ -179,21 +179,9 @@ def segment_errors(sol, r, params):
 # --------------------------------------------------------------------------
 @functools.lru_cache(maxsize=None)
 def sample():
-    """PER_TYPE points of each orbit type as (eps, alpha, phi); each draw targets a
-    type still short of its quota through its eps range and is kept for whatever
-    type the oracle finds, if that type still needs points."""
-    rng = np.random.default_rng(SEED)
-    out = {t: [] for t in TYPES}
-    for k in range(20000):
-        short = [t for t in TYPES if len(out[t]) < PER_TYPE]
-        if not short:
-            return out
-        lo, hi = EPS_RANGE[short[k % len(short)]]
-        p = (float(rng.uniform(lo, hi)), float(rng.uniform(0, 1)), float(rng.uniform(0, TWO_PI)))
-        r = ref(*p)
-        if r["orbit_type"] in short:
-            out[r["orbit_type"]].append(p)
-    raise RuntimeError(f"sample quota not met: { {t: len(s) for t, s in out.items()} }")
+    """PER_TYPE points (eps, alpha, phi) of each orbit type, classified by the oracle."""
+    drawn = draw_by_type(SEED, PER_TYPE, {t: EPS_RANGE[t] for t in TYPES}, 20000)
+    return {t: [pt[:3] for pt in pts] for t, pts in drawn.items()}
 
 
 @functools.lru_cache(maxsize=None)

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import oracle
-from conftest import ALPHA, PAPER_POINTS
+from conftest import ALPHA, PAPER_POINTS, draw_by_type
 from vdbvp.errors import SignatureError
 from vdbvp.signature import check_signature
 from vdbvp.simulate import periodic_orbit
@@ -48,29 +48,7 @@ WRAP_TRIPLET = {"stick": "I5", "forward": "I6", "backward": "I7"}
 # --------------------------------------------------------------------------
 # the sample: drawn with a fixed seed, classified by the oracle
 # --------------------------------------------------------------------------
-def _draw_sample():
-    """PER_TYPE points of each orbit type, as (eps, alpha, phi, oracle orbit).
-
-    Each draw targets a type still short of its quota (through its eps range);
-    the point is kept for whatever type the oracle finds, if that type still
-    needs points. Points are not filtered otherwise.
-    """
-    rng = np.random.default_rng(SEED)
-    sample = {t: [] for t in TYPES}
-    for k in range(5000):
-        short = [t for t in TYPES if len(sample[t]) < PER_TYPE]
-        if not short:
-            return sample
-        lo, hi = EPS_RANGE[short[k % len(short)]]
-        eps, alpha, phi = (float(rng.uniform(lo, hi)), float(rng.uniform(0, 1)),
-                           float(rng.uniform(0, TWO_PI)))
-        ref = oracle.periodic_orbit(eps, alpha, phi)
-        if ref["orbit_type"] in short:
-            sample[ref["orbit_type"]].append((eps, alpha, phi, ref))
-    raise RuntimeError(f"sample quota not met: { {t: len(s) for t, s in sample.items()} }")
-
-
-SAMPLE = _draw_sample()
+SAMPLE = draw_by_type(SEED, PER_TYPE, EPS_RANGE, 5000)
 
 
 @functools.lru_cache(maxsize=None)

@@ -116,14 +116,20 @@ def admissibility(orbit: Orbit, samples: int = 48, tol: float = 1e-9,
 
 
 def _guard_margin(num, rules, target: str, y, p) -> float:
-    """> 0 iff the rules pick ``target``: its guards hold and every earlier rule fails."""
-    def lowest(rule):
-        return num.guard_values(rule, y, p).min() if rule.guards else np.inf
+    return guard_margin([(rule.mode, num.guard_values(rule, y, p).min() if rule.guards
+                          else np.inf) for rule in rules], target)
+
+
+def guard_margin(lowest: list, target: str) -> float:
+    """> 0 iff the rules pick ``target``: its guards hold and every earlier rule fails.
+
+    ``lowest``: (mode, smallest guard value, +inf for an unguarded rule) in rule order.
+    """
     m = np.inf
-    for rule in rules:
-        if rule.mode == target:
-            return float(min(m, lowest(rule)))
-        m = min(m, -lowest(rule))
+    for mode, low in lowest:
+        if mode == target:
+            return float(min(m, low))
+        m = min(m, -low)
     return -np.inf
 
 
@@ -242,15 +248,8 @@ class NodeMargins:
                 out[(k, f"transversal {trip.event}")] = Margin(
                     k, trip.name, f"transversal {trip.event}", v[rec["transversal"]], t1)
                 target, guards, tr = rec["guards"]
-                m = np.inf
-                for mode, o, ng in guards:
-                    low = v[o: o + ng].min() if o is not None else np.inf
-                    if mode == target:
-                        m = min(m, low)
-                        break
-                    m = min(m, -low)
-                else:
-                    m = -np.inf
+                m = guard_margin([(mode, v[o: o + ng].min() if o is not None else np.inf)
+                                  for mode, o, ng in guards], target)
                 label = f"guard: {trip.mode} -> {target}"
                 out[(k, label)] = Margin(k, trip.name, label, float(m), t1)
         return out
