@@ -2,7 +2,7 @@
 
 The error is the largest difference, over all segments, of the duration, the end
 state (v, t) and the integral of v between the collocation solution on a uniform
-mesh and the closed-form oracle (tests/oracle.py), at four of the paper's points
+mesh and the closed-form oracle (vdbvp/audit/vds_oracle.py), at four of the paper's points
 (alpha = 0.456). Dashed lines are the expected slopes h^(2 NCOL).
 
 The test suite checks the slopes (tests/test_collocation.py::test_convergence_order)

@@ -4,7 +4,6 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).parent))  # the tests' own oracle module
 
 ALPHA = 0.456
 # The paper's points (alpha = 0.456): Fig. 2 and the six panels of Fig. 4.
@@ -34,7 +33,7 @@ def draw_by_type(seed: int, per_type: int, eps_range: dict, max_draws: int):
     """
     import numpy as np
 
-    import oracle
+    from vdbvp.audit import vds_oracle as oracle
     rng = np.random.default_rng(seed)
     sample = {t: [] for t in eps_range}
     for k in range(max_draws):

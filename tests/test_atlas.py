@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from vdbvp.atlas import Atlas, AtlasOptions, Manifold, Monitor
+from vdbvp.core.atlas import Atlas, AtlasOptions, Manifold, Monitor
 
 
 def circle(r=1.0):
@@ -76,14 +76,14 @@ branches:
 def test_restart_from_saved_point(tmp_path):
     run = tmp_path / "mini.yaml"
     run.write_text(cs1_run("mini", "    max_steps: 15"))
-    r = subprocess.run([sys.executable, "-m", "vdbvp.cli", "run", str(run), "--out",
+    r = subprocess.run([sys.executable, "-m", "vdbvp.app.cli", "run", str(run), "--out",
                         str(tmp_path / "out"), "--quiet"], capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr
     rec = json.loads((tmp_path / "out" / "run.json").read_text())
     br = rec["branches"][0]
     assert br["signature"] == ["I1", "I3", "I4"] and br["points"] > 10
-    from vdbvp.restart import load_solution
+    from vdbvp.core.restart import load_solution
     step = br["points"] // 3
     sol = load_solution(tmp_path / "out" / "mini.h5", "cs1", step)
     assert np.abs(np.asarray(sol.bvp.F(sol.w, sol.p))).max() < 1e-9
@@ -102,15 +102,15 @@ def test_restart_from_saved_point(tmp_path):
 def test_restart_with_another_signature(tmp_path):
     """At the SV end of cs1 the stick phase has shrunk to zero: restart there as the
     stick-free E6 signature {I3, I4}, and check the orbit against the closed form."""
-    import oracle
-    from vdbvp.restart import restart_signature
-    from vdbvp.runs import run_file
+    from vdbvp.audit import vds_oracle as oracle
+    from vdbvp.core.restart import restart_signature
+    from vdbvp.app.runs import run_file
     run = tmp_path / "sv.yaml"
     run.write_text(cs1_run("sv"))
     rec = run_file(run, tmp_path / "out", quiet=True)
     sv = [s for s in rec["branches"][0]["special_points"] if s["type"] == "SV"]
     assert sv, rec["branches"][0]["stopped"]
-    from vdbvp.restart import load_solution
+    from vdbvp.core.restart import load_solution
     sol = load_solution(tmp_path / "out" / "sv.h5", "cs1", sv[0]["step"])
     assert min(sol.durations) < 1e-8
     new = restart_signature(sol, ["I3", "I4"])

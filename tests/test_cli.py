@@ -8,7 +8,7 @@ import pytest
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", "vdbvp.cli", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "vdbvp.app.cli", *args], capture_output=True,
                           text=True, timeout=120)
 
 

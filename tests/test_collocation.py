@@ -1,4 +1,4 @@
-"""The collocation BVP (vdbvp.bvp, vdbvp.collocation) against the closed-form oracle.
+"""The collocation BVP (vdbvp.core.bvp, vdbvp.core.collocation) against the closed-form oracle.
 
 The oracle (tests/oracle.py) solves every phase of the VDS in closed form and
 shares no code with the package, so it is the reference here:
@@ -32,14 +32,14 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-import oracle
+from vdbvp.audit import vds_oracle as oracle
 from conftest import ALPHA, PAPER_POINTS, draw_by_type
-from vdbvp.admissibility import admissibility
-from vdbvp.bvp import SignatureProblem, discretize, solve_accurate
-from vdbvp.collocation import Collocation, SegmentMesh
+from vdbvp.core.admissibility import admissibility
+from vdbvp.core.bvp import SignatureProblem, discretize, solve_accurate
+from vdbvp.core.collocation import Collocation, SegmentMesh
 from vdbvp.errors import ParameterError, SignatureError, SolverError, VdbvpError
-from vdbvp.simulate import periodic_orbit
-from vdbvp.solvers import Result
+from vdbvp.core.simulate import periodic_orbit
+from vdbvp.core.solvers import Result
 from vdbvp.systems import VDS
 
 TWO_PI = 2 * math.pi
@@ -717,7 +717,7 @@ def test_bad_collocation_settings(kwargs, needle):
 # command line
 # --------------------------------------------------------------------------
 def _cli(*args):
-    r = subprocess.run([sys.executable, "-m", "vdbvp.cli", "orbit", *args], capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "vdbvp.app.cli", "orbit", *args], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     return json.loads(r.stdout)

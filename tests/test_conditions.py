@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-import oracle
-from vdbvp import conditions as C
-from vdbvp.atlas import AtlasOptions
-from vdbvp.bvp import SignatureProblem
-from vdbvp.collocation import Collocation
-from vdbvp.continuation import Continuation
+from vdbvp.audit import vds_oracle as oracle
+from vdbvp.core import conditions as C
+from vdbvp.core.atlas import AtlasOptions
+from vdbvp.core.bvp import SignatureProblem
+from vdbvp.core.collocation import Collocation
+from vdbvp.core.continuation import Continuation
 from vdbvp.errors import ParameterError, SignatureError
-from vdbvp.simulate import periodic_orbit
+from vdbvp.core.simulate import periodic_orbit
 from vdbvp.systems import VDS
 
 

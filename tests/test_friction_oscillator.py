@@ -18,7 +18,7 @@ from scipy.integrate import quad, solve_ivp
 from scipy.optimize import brentq
 
 from vdbvp.errors import ParameterError
-from vdbvp.simulate import periodic_orbit
+from vdbvp.core.simulate import periodic_orbit
 from vdbvp.systems import SYSTEMS
 
 TWO_PI = 2 * np.pi

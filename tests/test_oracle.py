@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
 
-sys.path.insert(0, os.path.dirname(__file__))
-import oracle  # noqa: E402
+from vdbvp.audit import vds_oracle as oracle
 
 TWO_PI = 2 * np.pi
 ALPHA = 0.456

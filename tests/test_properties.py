@@ -4,9 +4,9 @@ import math
 
 from hypothesis import given, settings, strategies as st
 
-import oracle
+from vdbvp.audit import vds_oracle as oracle
 from vdbvp.expressions import evaluate
-from vdbvp.simulate import periodic_orbit
+from vdbvp.core.simulate import periodic_orbit
 from vdbvp.systems import VDS
 
 points = st.tuples(st.floats(0.05, 0.95), st.floats(0.0, 1.0), st.floats(0.0, 2 * math.pi))

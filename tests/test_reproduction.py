@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from scipy.optimize import brentq
 
-import oracle
+from vdbvp.audit import vds_oracle as oracle
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_DISCREPANCIES = {   # claim prefix -> (paper value, what the oracle gives)
@@ -27,7 +27,7 @@ PAPER_DISCREPANCIES = {   # claim prefix -> (paper value, what the oracle gives)
 @pytest.fixture(scope="session")
 def repro(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce")
-    r = subprocess.run([sys.executable, "-m", "vdbvp.cli", "reproduce", "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "vdbvp.app.cli", "reproduce", "--out", str(out),
                         "--workers", "2"], cwd=ROOT, capture_output=True, text=True,
                        timeout=3000)
     assert r.returncode == 0, r.stderr[-3000:]

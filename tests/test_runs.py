@@ -23,7 +23,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq
 
-import oracle
+from vdbvp.audit import vds_oracle as oracle
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO_PI = 2.0 * math.pi
@@ -94,7 +94,7 @@ def runs(tmp_path_factory):
     t0 = time.perf_counter()
     for fig in ("fig3", "fig8"):
         procs[fig] = subprocess.Popen(
-            [sys.executable, "-m", "vdbvp.cli", "run", f"problems/{fig}.yaml",
+            [sys.executable, "-m", "vdbvp.app.cli", "run", f"problems/{fig}.yaml",
              "--out", str(base / fig), "--quiet"],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     out = {}

@@ -1,4 +1,4 @@
-"""The event-driven simulator (vdbvp.simulate) against the closed-form oracle.
+"""The event-driven simulator (vdbvp.core.simulate) against the closed-form oracle.
 
 The oracle (tests/oracle.py) solves every phase of the VDS in closed form and
 shares no code with the package, so it is the reference here:
@@ -22,11 +22,11 @@ import math
 import numpy as np
 import pytest
 
-import oracle
+from vdbvp.audit import vds_oracle as oracle
 from conftest import ALPHA, PAPER_POINTS, draw_by_type
 from vdbvp.errors import SignatureError
-from vdbvp.signature import check_signature
-from vdbvp.simulate import periodic_orbit
+from vdbvp.core.signature import check_signature
+from vdbvp.core.simulate import periodic_orbit
 from vdbvp.systems import VDS
 
 TWO_PI = 2 * math.pi

@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 
-import oracle
-from vdbvp.atlas import AtlasOptions
-from vdbvp.collocation import Collocation
-from vdbvp.discover import switch_at_vanishing
-from vdbvp.runs import run_branch
-from vdbvp.schema import load_run
+from vdbvp.audit import vds_oracle as oracle
+from vdbvp.core.atlas import AtlasOptions
+from vdbvp.core.collocation import Collocation
+from vdbvp.app.discover import switch_at_vanishing
+from vdbvp.app.runs import run_branch
+from vdbvp.app.schema import load_run
 from vdbvp.systems import VDS
 
 

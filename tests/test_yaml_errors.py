@@ -1,4 +1,4 @@
-"""Bad run files through the real command line: ``python -m vdbvp.cli run FILE``.
+"""Bad run files through the real command line: ``python -m vdbvp.app.cli run FILE``.
 
 Every case must end with exit code 2 and exactly one line on stderr (no traceback)
 that names the file, the key path and the line where the error is, before any
@@ -100,7 +100,7 @@ CASES = [
 
 def run_cli(path, out):
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "vdbvp.cli", "run", str(path), "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "vdbvp.app.cli", "run", str(path), "--out", str(out),
                         "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     return r, time.perf_counter() - t0
 

@@ -19,7 +19,7 @@ import math
 
 from casadi import cos, fabs
 
-from ..model import HybridSystem, Interval, Periodic
+from ..core.model import HybridSystem, Interval, Periodic
 
 TWO_PI = 2 * math.pi
 

@@ -11,7 +11,7 @@ import math
 
 from casadi import sin
 
-from ..model import HybridSystem, Interval, Periodic
+from ..core.model import HybridSystem, Interval, Periodic
 
 TWO_PI = 2 * math.pi
 

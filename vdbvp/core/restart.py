@@ -6,8 +6,8 @@ import numpy as np
 
 from .bvp import BVPSolution, DiscreteBVP, SignatureProblem, discretize
 from .collocation import Collocation, SegmentMesh
-from .errors import VdbvpError
-from .systems import SYSTEMS
+from ..errors import VdbvpError
+from ..systems import SYSTEMS
 
 
 class RestartError(VdbvpError):

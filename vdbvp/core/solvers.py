@@ -11,7 +11,7 @@ import enum
 import numpy as np
 from scipy.sparse.linalg import spsolve
 
-from .errors import SolverError
+from ..errors import SolverError
 
 
 class Result(enum.Enum):

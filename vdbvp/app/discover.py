@@ -16,9 +16,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from .errors import VdbvpError
-from .simulate import SimOptions, periodic_orbit
-from .systems import SYSTEMS
+from ..errors import VdbvpError
+from ..core.simulate import SimOptions, periodic_orbit
+from ..systems import SYSTEMS
 
 FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.2, substeps=6)
 
@@ -186,9 +186,9 @@ def switch_at_vanishing(res: dict, cfg, system, settings, options, progress=None
     """
     import re
 
-    from .conditions import crossing_sliding, switching_sliding, zero_drift
-    from .continuation import Continuation
-    from .restart import restart_signature
+    from ..core.conditions import crossing_sliding, switching_sliding, zero_drift
+    from ..core.continuation import Continuation
+    from ..core.restart import restart_signature
     from .runs import _boxes
     two, cond = res["continuation"], res["condition"]
     if two.problem.splits or cond.kind not in ("crossing_sliding", "switching_sliding",

@@ -12,8 +12,8 @@ from pathlib import Path
 import jsonschema
 import yaml
 
-from .errors import VdbvpError
-from .expressions import evaluate
+from ..errors import VdbvpError
+from ..expressions import evaluate
 
 NUMBER = {"anyOf": [{"type": "number"}, {"type": "string", "pattern": r"^[0-9a-z+\-*/(). ]+$"}]}
 

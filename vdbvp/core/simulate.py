@@ -20,7 +20,7 @@ import numpy as np
 from scipy.integrate import DOP853
 from scipy.optimize import brentq, minimize_scalar
 
-from .errors import ModelError, SimulationError
+from ..errors import ModelError, SimulationError
 from .model import HybridSystem
 from .orbit import Orbit, Segment
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .errors import VdbvpError
+from ..errors import VdbvpError
 
 
 @dataclass(frozen=True)

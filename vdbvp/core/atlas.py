@@ -25,7 +25,7 @@ import numpy as np
 from scipy.sparse import csc_matrix, csr_matrix, vstack
 from scipy.sparse.linalg import splu, spsolve
 
-from .errors import SolverError, VdbvpError
+from ..errors import SolverError, VdbvpError
 from .solvers import polish
 
 

@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .collocation import Collocation, SegmentMesh
-from .errors import ParameterError, SignatureError, SolverError
+from ..errors import ParameterError, SignatureError, SolverError
 from .model import HybridSystem
 from .orbit import Orbit, Segment, anchor
 from .signature import check_signature
@@ -468,7 +468,7 @@ def solve_accurate(problem: SignatureProblem, params, guess,
         if err.max() <= settings.tol or not settings.adapt:
             break
         if 2 * max(ntst) > settings.max_ntst:
-            from .errors import SolverError
+            from ..errors import SolverError
             raise SolverError(f"signature {problem.signature}: error estimate {err.max():.2g} "
                               f"> tol {settings.tol:g} with NTST up to {max(ntst)}; raise "
                               f"max_ntst or tol, or use a larger ncol")

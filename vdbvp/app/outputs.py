@@ -7,8 +7,8 @@ import io
 
 import numpy as np
 
-from .io import atomic_path
-from .model import Periodic
+from ..io import atomic_path
+from ..core.model import Periodic
 
 
 def rows_of(res: dict, system) -> list:

@@ -1,7 +1,7 @@
 """``vdbvp reproduce``: every run file in problems/, then a table of the paper's claims.
 
 Each claim row: the claim, the paper's value, ours (from the run outputs), an
-independent check (the closed-form solution in tests/oracle.py, which shares
+independent check (the closed-form solution in vdbvp/audit/vds_oracle.py, which shares
 no code with the solvers) and a verdict. Run files run in parallel processes.
 """
 
@@ -18,14 +18,14 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
-from .io import write_json, write_text
+from ..io import write_json, write_text
 
 PI = math.pi
 
 
 def _one(args):
     path, out = args
-    from .runs import run_file
+    from ..app.runs import run_file
     t = time.perf_counter()
     run_file(path, out, quiet=True, workers=1)
     return str(path), time.perf_counter() - t
@@ -49,13 +49,8 @@ def run_all(problems: Path, out: Path, workers: int) -> dict:
 
 
 def _oracle(root: Path):
-    path = root / "tests" / "oracle.py"
-    if not path.exists():
-        return None
-    spec = importlib.util.spec_from_file_location("vdbvp_oracle", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    from . import vds_oracle
+    return vds_oracle
 
 
 def _json(p: Path) -> dict:
@@ -283,11 +278,11 @@ def report(rows: list, times: dict, workers: int, machine: str) -> str:
 
 def reproduce(out: Path, workers: int, report_path: Path | None = None,
               root: Path | None = None) -> dict:
-    from .bench import machine
+    from ..app.provenance import machine
     root = root or Path.cwd()
     problems = root / "problems"
     if not problems.is_dir():
-        from .errors import VdbvpError
+        from ..errors import VdbvpError
         raise VdbvpError(f"no problems/ folder in {root}; run vdbvp reproduce from the "
                          "repository root")
     t0 = time.perf_counter()

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .errors import SignatureError
+from ..errors import SignatureError
 from .model import HybridSystem
 
 

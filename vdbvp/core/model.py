@@ -30,7 +30,7 @@ from typing import Iterable, Sequence
 import casadi as ca
 import numpy as np
 
-from .errors import ModelError, ParameterError
+from ..errors import ModelError, ParameterError
 from .pyfun import python_function
 
 

@@ -10,10 +10,10 @@ import json
 import os
 import sys
 
-from . import __version__
-from .collocation import Collocation
-from .errors import VdbvpError
-from .expressions import evaluate
+from .. import __version__
+from ..core.collocation import Collocation
+from ..errors import VdbvpError
+from ..expressions import evaluate
 
 
 class _Parser(argparse.ArgumentParser):
@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _cmd_reproduce(args) -> None:
     from pathlib import Path
 
-    from .reproduce import reproduce
+    from ..audit.reproduce import reproduce
     res = reproduce(Path(args.out), args.workers, Path(args.report) if args.report else None)
     rows = res["claims"]
     for r in rows:
@@ -125,8 +125,8 @@ def _summary(rec: dict) -> None:
 
 
 def _cmd_orbit(args) -> None:
-    from .simulate import periodic_orbit
-    from .systems import VDS
+    from ..core.simulate import periodic_orbit
+    from ..systems import VDS
 
     params = {"eps": args.eps, "alpha": args.alpha, "phi": args.phi}
     VDS.parameter_vector(params)        # input errors before any work
@@ -134,7 +134,7 @@ def _cmd_orbit(args) -> None:
                            max_ntst=max(args.ntst, Collocation.max_ntst))
     orbit = periodic_orbit(VDS, params)
     if args.method == "collocation":
-        from .bvp import solve_orbit
+        from ..core.bvp import solve_orbit
         orbit = solve_orbit(VDS, params, settings=settings, guess=orbit)
     if args.plot:
         if not args.plot.lower().endswith(".png"):

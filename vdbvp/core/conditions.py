@@ -32,7 +32,7 @@ from typing import Callable
 
 import casadi as ca
 
-from .errors import SignatureError
+from ..errors import SignatureError
 
 
 class View:

@@ -11,6 +11,8 @@ Each for the IPOPT corrector (the default) and the Newton corrector.
 
 from __future__ import annotations
 
+from ..app.provenance import machine
+
 import argparse
 import json
 import math
@@ -58,11 +60,11 @@ def cs1_eps_error(eps: float, phi: float) -> float:
 
 
 def _branch(corrector: str, ntst: int = 6, ncol: int = 5, max_steps: int = 400):
-    from .atlas import AtlasOptions
-    from .collocation import Collocation
-    from .runs import run_branch
-    from .schema import load_run
-    from .systems import VDS
+    from ..core.atlas import AtlasOptions
+    from ..core.collocation import Collocation
+    from ..app.runs import run_branch
+    from ..app.schema import load_run
+    from ..systems import VDS
     cfg = load_run(Path(__file__).resolve().parents[1] / "problems" / "fig3.yaml") \
         if (Path(__file__).resolve().parents[1] / "problems" / "fig3.yaml").exists() else None
     if cfg is None:
@@ -118,14 +120,14 @@ def bench_runs(corrector: str, root: Path) -> dict:
 def first_point() -> None:
     """What a cold ``vdbvp run problems/fig3.yaml`` does up to its first continuation
     point: read and check the file, simulate, build and solve the BVP, one step."""
-    from .atlas import AtlasOptions
-    from .bvp import SignatureProblem
-    from .collocation import Collocation
-    from .continuation import Continuation
-    from .runs import _check
-    from .schema import load_run
-    from .simulate import periodic_orbit
-    from .systems import VDS
+    from ..core.atlas import AtlasOptions
+    from ..core.bvp import SignatureProblem
+    from ..core.collocation import Collocation
+    from ..core.continuation import Continuation
+    from ..app.runs import _check
+    from ..app.schema import load_run
+    from ..core.simulate import periodic_orbit
+    from ..systems import VDS
     cfg = load_run(Path(__file__).resolve().parents[1] / "problems" / "fig3.yaml")
     _check(cfg, VDS)
     br = cfg["branches"][0]
@@ -149,18 +151,6 @@ def bench_cold(corrector: str) -> float:
     subprocess.run([sys.executable, "-m", "vdbvp.bench", "--first-point"], check=True,
                    env=dict(os.environ, VDBVP_CORRECTOR=corrector))
     return time.perf_counter() - t
-
-
-def machine() -> str:
-    model = ""
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{model or platform.processor()}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def main(argv=None) -> int:
@@ -203,7 +193,7 @@ def main(argv=None) -> int:
                   f"= {r['runs_s']['total']:.1f} s (sequential; no `vdbvp reproduce` yet)")
     print(f"(e) peak memory (max RSS of this process or a child): {results['peak_rss_mb']:.0f} MB")
     if args.json:
-        from .io import write_json
+        from ..io import write_json
         write_json(args.json, results)
     return 0
 

@@ -11,26 +11,25 @@ run.json, one CSV per branch, <problem>.h5 with full solutions, <problem>.png.
 from __future__ import annotations
 
 import os
-import platform
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .atlas import AtlasOptions
-from .bvp import SignatureProblem
-from .collocation import Collocation
-from .conditions import adding_sliding, crossing_sliding, switching_sliding, zero_drift
-from .continuation import Continuation
-from .errors import VdbvpError
-from .io import write_json, write_text
-from .model import Periodic
+from ..core.atlas import AtlasOptions
+from ..core.bvp import SignatureProblem
+from ..core.collocation import Collocation
+from ..core.conditions import adding_sliding, crossing_sliding, switching_sliding, zero_drift
+from ..core.continuation import Continuation
+from ..errors import VdbvpError
+from ..io import write_json, write_text
+from ..core.model import Periodic
+from .provenance import versions
 from .outputs import branch_record, csv_text, rows_of, write_h5
 from .schema import _where, load_run
-from .simulate import periodic_orbit
-from .systems import SYSTEMS
+from ..core.simulate import periodic_orbit
+from ..systems import SYSTEMS
 
 
 class RunError(VdbvpError):
@@ -269,7 +268,7 @@ def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
     plot_panels(records, [out / name for name, _ in panel_cfgs], out / f"{cfg['problem']}.png",
                 cfg.get("title", cfg["problem"]))
     record = {"problem": cfg["problem"], "title": cfg.get("title", ""), "file": cfg["_file"],
-              "versions": _versions(), "panels": [
+              "versions": versions(), "panels": [
                   {"name": name, "dir": name, "fixed": pc["fixed"]} for name, pc in panel_cfgs],
               "figure": f"{cfg['problem']}.png", "wall_time": time.perf_counter() - t0}
     write_json(out / "run.json", record)
@@ -279,7 +278,7 @@ def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
 
 def _run_orbits(cfg: dict, system, out: Path) -> dict:
     """Orbit figures (Figs. 2, 4, 9): each orbit by simulation, re-solved by collocation."""
-    from .bvp import solve_orbit
+    from ..core.bvp import solve_orbit
     from .plot import plot_orbit, plot_orbit_grid
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -306,7 +305,7 @@ def _run_orbits(cfg: dict, system, out: Path) -> dict:
     plot_orbit_grid([(sim, o.get("periods"), o.get("title") or o["name"]) for _, sim, o in items],
                     out / f"{cfg['problem']}.png", cfg.get("title", cfg["problem"]))
     record = {"problem": cfg["problem"], "title": cfg.get("title", ""), "file": cfg["_file"],
-              "versions": _versions(), "orbits": [r for r, _, _ in items],
+              "versions": versions(), "orbits": [r for r, _, _ in items],
               "figure": f"{cfg['problem']}.png", "wall_time": time.perf_counter() - t0}
     write_json(out / "run.json", record)
     return record
@@ -324,7 +323,7 @@ def _run_one(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     bar = _progress(quiet)
     record = {"problem": cfg["problem"], "title": cfg.get("title", ""), "file": cfg["_file"],
-              "versions": _versions(), "plane": {a: cfg["plane"][a] for a in ("x", "y")},
+              "versions": versions(), "plane": {a: cfg["plane"][a] for a in ("x", "y")},
               "fixed": cfg["fixed"], "collocation": settings.__dict__,
               "atlas": options.__dict__, "branches": []}
     results, labs = [], [0]
@@ -379,13 +378,6 @@ def _run_one(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
     record["wall_time"] = time.perf_counter() - t0     # grids, curves and figure
     write_json(out / "run.json", record)
     return record
-
-
-def _versions() -> dict:
-    import casadi
-    import scipy
-    return {"vdbvp": __version__, "python": platform.python_version(),
-            "casadi": casadi.__version__, "numpy": np.__version__, "scipy": scipy.__version__}
 
 
 def _progress(quiet: bool):

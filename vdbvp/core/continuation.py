@@ -18,7 +18,7 @@ from .atlas import Atlas, AtlasOptions, Branch, Chart, Manifold, Monitor
 from .bvp import BVPSolution, SignatureProblem, discretize
 from .collocation import Collocation
 from .conditions import Condition, View
-from .errors import ParameterError
+from ..errors import ParameterError
 from .model import Periodic
 
 

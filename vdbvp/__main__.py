@@ -1,0 +1,7 @@
+"""``python -m vdbvp``: the command line."""
+
+import sys
+
+from .app.cli import main
+
+sys.exit(main())
