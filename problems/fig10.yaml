@@ -7,5 +7,5 @@ plane:
   x: {name: phi, min: 0, max: 2*pi}
   y: {name: alpha, min: 0, max: 1}
 collocation: {ntst: 6, ncol: 5}
-atlas: {h0: 0.02, h_max: 0.08, max_steps: 400}
+atlas: {h0: 0.005, h_max: 0.02, max_steps: 600}
 discover: {grid: [16, 10], verify: [32, 20], kind: zero_drift}

@@ -8,7 +8,7 @@ plane:
   x: {name: phi, min: 0, max: 2*pi}
   y: {name: eps, min: 0.001, max: 0.999}
 collocation: {ntst: 6, ncol: 5}
-atlas: {h0: 0.02, h_max: 0.08, max_steps: 400}
+atlas: {h0: 0.005, h_max: 0.02, max_steps: 600}
 branches:
   - name: zd1-E6
     kind: zero_drift

@@ -9,7 +9,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from vdbvp.errors import VdbvpError
+
 from vdbvp.core.atlas import Atlas, AtlasOptions, Manifold, Monitor
+from vdbvp.core.results import LocateStatus, PointKind, StopReason
 
 
 def circle(r=1.0):
@@ -20,23 +23,28 @@ def circle(r=1.0):
 
 def test_circle_closes_and_folds():
     m = circle(1.0)
-    m.monitors.append(Monitor("x=0.5", lambda u: u[0], "UZ", value=0.5))
+    m.monitors.append(Monitor("x=0.5", lambda u: u[0], PointKind.UZ, value=0.5))
     atlas = Atlas(m, AtlasOptions(h0=0.05, h_max=0.2, max_steps=500))
     start = atlas.initial(np.array([1.0, 0.0]), np.array([0.0, 1.0]))
     br = atlas.run(start)
-    assert br.stop.startswith("EP") and "closed" in br.stop
-    U = np.array([c.u for c in br.charts])
+    assert br.stops[0].reason is StopReason.CLOSED
+    U = np.array([p.u for p in br.points])
     assert np.abs(np.hypot(U[:, 0], U[:, 1]) - 1).max() < 1e-9      # on the circle
+
+    def at(kind, what=None):
+        return [br.points[sp.index].u for sp in br.special_points
+                if sp.kind is kind and (what is None or sp.what == what)]
     # a fold in x is where x is extremal (x = -1, and x = 1 where the loop closes);
     # a fold in y at y = +-1
-    fx = [c.u for c in br.charts if c.label == "FP" and c.note == "x"]
-    fy = [c.u for c in br.charts if c.label == "FP" and c.note == "y"]
+    fx, fy = at(PointKind.FP, "x"), at(PointKind.FP, "y")
     assert any(abs(u[0] + 1) < 1e-8 and abs(u[1]) < 1e-6 for u in fx), fx
     assert len(fy) == 2 and sorted(round(u[1]) for u in fy) == [-1, 1]
     assert all(abs(abs(u[1]) - 1) < 1e-8 for u in fy)
-    uz = [c.u for c in br.charts if c.label == "UZ"]
+    uz = at(PointKind.UZ)
     assert len(uz) == 2 and all(abs(u[0] - 0.5) < 1e-9 for u in uz)
     assert sorted(np.sign([u[1] for u in uz])) == [-1, 1]
+    located = [sp for sp in br.special_points if sp.kind in (PointKind.FP, PointKind.UZ)]
+    assert all(sp.status is LocateStatus.LOCATED and sp.residual <= 1e-10 for sp in located)
 
 
 def test_box_ends_branch():
@@ -44,8 +52,9 @@ def test_box_ends_branch():
     m.boxes["y"] = (-1.0, 1.0)
     atlas = Atlas(m, AtlasOptions(h0=0.05, h_max=0.2))
     br = atlas.run(atlas.initial(np.array([2.0, 0.0]), np.array([0.0, 1.0])))
-    end = br.charts[-1]
-    assert end.label == "EP" and abs(end.u[1] - 1.0) < 1e-9
+    end = br.points[-1]
+    assert br.stops[0].reason is StopReason.BOX and br.kind_at(len(br.points) - 1) is PointKind.EP
+    assert abs(end.u[1] - 1.0) < 1e-9
     assert abs(end.u[0] - math.sqrt(3)) < 1e-9
 
 
@@ -83,7 +92,7 @@ def test_restart_from_saved_point(tmp_path):
     rec = json.loads((tmp_path / "out" / "run.json").read_text())
     br = rec["branches"][0]
     assert br["signature"] == ["I1", "I3", "I4"] and br["points"] > 10
-    from vdbvp.core.restart import load_solution
+    from vdbvp.app.outputs import load_solution
     step = br["points"] // 3
     sol = load_solution(tmp_path / "out" / "mini.h5", "cs1", step)
     assert np.abs(np.asarray(sol.bvp.F(sol.w, sol.p))).max() < 1e-9
@@ -95,7 +104,7 @@ def test_restart_from_saved_point(tmp_path):
     p = again.params
     h_b = math.sin(t_star) + p["eps"] * (1 + p["alpha"] * math.sin(t_star + p["phi"]))
     assert abs(h_b) < 1e-8
-    with pytest.raises(Exception, match="no branch"):
+    with pytest.raises(VdbvpError, match="no branch"):
         load_solution(tmp_path / "out" / "mini.h5", "nope", 0)
 
 
@@ -110,7 +119,7 @@ def test_restart_with_another_signature(tmp_path):
     rec = run_file(run, tmp_path / "out", quiet=True)
     sv = [s for s in rec["branches"][0]["special_points"] if s["type"] == "SV"]
     assert sv, rec["branches"][0]["stopped"]
-    from vdbvp.core.restart import load_solution
+    from vdbvp.app.outputs import load_solution
     sol = load_solution(tmp_path / "out" / "sv.h5", "cs1", sv[0]["step"])
     assert min(sol.durations) < 1e-8
     new = restart_signature(sol, ["I3", "I4"])

@@ -16,8 +16,8 @@ def test_fig2_json():
     r = run("orbit", "--eps", "0.6", "--alpha", "0.456", "--phi", "2*pi/3", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert set(out) == {"parameters", "signature", "orbit_type", "segments", "mean_velocity",
-                        "method"}
+    assert set(out) == {"system", "parameters", "signature", "orbit_type", "segments",
+                        "mean_velocity", "outputs", "method"}
     assert out["signature"] == ["I1", "I3", "I4", "I5"]
     assert out["orbit_type"] == "E4"
     assert out["parameters"]["phi"] == pytest.approx(2.0943951023931953, abs=1e-15)

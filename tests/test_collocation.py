@@ -153,7 +153,7 @@ def orbit_errors(orbit, r):
     """(max switch-time error, mean-velocity error, v(0) error) of an Orbit vs the oracle."""
     assert len(orbit.switch_times) == len(r["switch_times"])
     et = max((abs(a - b) for a, b in zip(orbit.switch_times, r["switch_times"])), default=0.0)
-    return (et, abs(orbit.mean_velocity - r["mean_velocity"]),
+    return (et, abs(orbit.output("mean_velocity") - r["mean_velocity"]),
             abs(orbit.segments[0].dense(0.0)[0] - r["v0"]))
 
 
@@ -386,7 +386,7 @@ def test_anchored_vs_cyclic(point, settings_name):
             assert orbit.orbit_type == PAPER_TYPE[point]
             assert orbit.info["formulation"] == "cyclic"
             d_t = max(abs(a - b) for a, b in zip(orbit.switch_times, ref_orbit.switch_times))
-            d_m = abs(orbit.mean_velocity - ref_orbit.mean_velocity)
+            d_m = abs(orbit.output("mean_velocity") - ref_orbit.output("mean_velocity"))
             assert d_t <= tol and d_m <= tol, (cyc, d_t, d_m)
             et, em, ev = orbit_errors(orbit, r)
             assert max(et, em) <= TOL, (cyc, et, em)
@@ -727,8 +727,8 @@ def test_cli_collocation_json():
     args = ["--eps", "0.6", "--alpha", "0.456", "--phi", "2*pi/3", "--json"]
     col = _cli(*args, "--method", "collocation")
     sim_out = _cli(*args)
-    assert set(col) == set(sim_out) == {"parameters", "signature", "orbit_type", "segments",
-                                        "mean_velocity", "method"}
+    assert set(col) == set(sim_out) == {"system", "parameters", "signature", "orbit_type",
+                                        "segments", "mean_velocity", "outputs", "method"}
     assert col["method"] == "collocation" and sim_out["method"] == "simulation"
     assert col["signature"] == FIG2 and col["orbit_type"] == "E4"
     assert col["parameters"] == sim_out["parameters"]

@@ -11,6 +11,7 @@ from vdbvp.core.atlas import AtlasOptions
 from vdbvp.core.bvp import SignatureProblem
 from vdbvp.core.collocation import Collocation
 from vdbvp.core.continuation import Continuation
+from vdbvp.core.results import PointKind, StopReason
 from vdbvp.errors import ParameterError, SignatureError
 from vdbvp.core.simulate import periodic_orbit
 from vdbvp.systems import VDS
@@ -25,19 +26,20 @@ def test_user_condition_zero_drift_against_oracle():
     one = Continuation(prob, ["phi"], {"eps": 0.2, "alpha": 0.456}, [], Collocation(),
                        AtlasOptions(), {})
     sol = one.bvp.solve(start, orbit)
-    one.watch("mean", one.mean_of, "UZ", 0.0, terminal=True)
-    hit = one.run(one.start(sol.w, start, {"phi": 1})).charts[-1]
-    assert hit.label == "UZ"
+    one.watch("mean", lambda u: one.output("mean_velocity", u), PointKind.UZ, 0.0, terminal=True)
+    walk = one.run(one.start(sol.w, start, {"phi": 1}))
+    assert walk.stops[0].reason is StopReason.TERMINAL and walk.kind_at(len(walk) - 1) is PointKind.UZ
+    hit = walk.points[-1]
     cond = C.user("my zero drift", lambda v: v.integral("x") / (2 * math.pi))
     two = Continuation(prob, ["phi", "eps"], {"alpha": 0.456}, [cond], Collocation(),
-                       AtlasOptions(max_steps=25), {"eps": (0.05, 0.35)})
+                       AtlasOptions(max_steps=25, h_max=0.02), {"eps": (0.05, 0.35)})
     where = dict(zip(VDS.parameter_names, one.params_of(hit.u)))
     br = two.run(two.start(hit.u[: one.bvp.nw], where, {"eps": 1}))
-    assert len(br.charts) > 10
-    for ch in br.charts:
+    assert len(br.points) > 10
+    for ch in br.points:
         eps, alpha, phi = two.params_of(ch.u)
         assert abs(oracle.periodic_orbit(eps, alpha, phi)["mean_velocity"]) < 1e-9
-    eps_values = [two.params_of(ch.u)[0] for ch in br.charts]
+    eps_values = [two.params_of(ch.u)[0] for ch in br.points]
     assert max(eps_values) - min(eps_values) > 0.05          # it moved along the curve
 
 

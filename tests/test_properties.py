@@ -17,8 +17,8 @@ points = st.tuples(st.floats(0.05, 0.95), st.floats(0.0, 1.0), st.floats(0.0, 2 
 def test_phase_shift_reverses_the_drift(p):
     """v̄(eps, alpha, phi + pi) = -v̄(eps, alpha, phi), and both agree with the closed form."""
     eps, alpha, phi = p
-    a = periodic_orbit(VDS, dict(eps=eps, alpha=alpha, phi=phi)).mean_velocity
-    b = periodic_orbit(VDS, dict(eps=eps, alpha=alpha, phi=phi + math.pi)).mean_velocity
+    a = periodic_orbit(VDS, dict(eps=eps, alpha=alpha, phi=phi)).output("mean_velocity")
+    b = periodic_orbit(VDS, dict(eps=eps, alpha=alpha, phi=phi + math.pi)).output("mean_velocity")
     assert abs(a + b) < 1e-10
     assert abs(a - oracle.periodic_orbit(eps, alpha, phi)["mean_velocity"]) < 1e-10
 

@@ -359,7 +359,7 @@ def test_adding_sliding_extremum_inside_the_stick(fig3, name):
 @pytest.mark.parametrize("name", FIG8_BRANCHES)
 def test_zero_drift_curves_have_zero_mean_velocity(fig8, name):
     br = fig8.branches[name]
-    assert br["kind"] == "zero_drift" and br["condition"] == "zero_drift"
+    assert br["kind"] == "zero_drift" and br["condition"] == "zero_drift(mean_velocity = 0)"
     rows = fig8.rows[name]
     assert rows[0]["label"] in ("CS", "SV", "EP") and rows[-1]["label"] in ("CS", "SV", "EP")
     worst, where = 0.0, None

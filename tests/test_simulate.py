@@ -88,7 +88,7 @@ def compare(eps, alpha, phi, r):
     problems = []
     err = {"time": max([abs(a - b) for a, b in zip(orb.switch_times, r["switch_times"])],
                        default=0.0),
-           "mean": abs(orb.mean_velocity - r["mean_velocity"])}
+           "mean": abs(orb.output("mean_velocity") - r["mean_velocity"])}
     ts = np.array([0.37, 1.9, 4.4, TWO_PI + 1.1, TWO_PI + 5.0, 2 * TWO_PI + 0.2,
                    2 * TWO_PI + 3.3, 3 * TWO_PI - 0.01]
                   + [TWO_PI + s for s in r["switch_times"]])
@@ -100,7 +100,7 @@ def compare(eps, alpha, phi, r):
     if err["time"] > TOL_TIME:
         problems.append(f"{where}: switch times {orb.switch_times}, oracle {r['switch_times']}")
     if err["mean"] > TOL_MEAN:
-        problems.append(f"{where}: mean velocity {orb.mean_velocity!r}, "
+        problems.append(f"{where}: mean velocity {orb.output('mean_velocity')!r}, "
                         f"oracle {r['mean_velocity']!r}")
     if err["x"] > TOL_X:
         problems.append(f"{where}: displacement at {ts.tolist()}: {got.tolist()}, oracle {want}")
@@ -292,7 +292,7 @@ def _mirror_points():
 def test_mirror_symmetry(point):
     eps, alpha, phi = point
     orb, mir = sim(eps, alpha, phi), sim(eps, alpha, (phi + math.pi) % TWO_PI)
-    assert mir.mean_velocity == pytest.approx(-orb.mean_velocity, abs=1e-12)
+    assert mir.output("mean_velocity") == pytest.approx(-orb.output("mean_velocity"), abs=1e-12)
     assert mir.orbit_type == MIRROR_TYPE[orb.orbit_type]
     signature, times = mirrored_signature(orb)
     assert mir.signature == signature

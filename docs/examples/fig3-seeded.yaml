@@ -9,7 +9,7 @@ plane:
   x: {name: phi, min: 0, max: 2*pi}
   y: {name: eps, min: 0.001, max: 0.999}
 collocation: {ntst: 6, ncol: 5}
-atlas: {h0: 0.02, h_max: 0.08, max_steps: 400}
+atlas: {h0: 0.005, h_max: 0.02, max_steps: 600}
 branches:
   - name: cs1          # E4 {I1,I3,I4} -> E3: h_b = 0 at the start of the backward slip
     kind: crossing_sliding

@@ -104,7 +104,7 @@ def _cmd_run(args) -> None:
     out = args.out or f"runs/{rec['problem']}"
     for o in rec.get("orbits", []):
         print(f"{o['name']:4s} {o['orbit_type']}: {{{', '.join(o['signature'])}}}  "
-              f"mean velocity {o['mean_velocity']:.10f}")
+              + "  ".join(f"{k} {v:.10g}" for k, v in o["outputs"].items()))
     panels = rec.get("panel_records")
     for panel in panels or [rec]:
         if panels:
@@ -146,7 +146,7 @@ def _cmd_orbit(args) -> None:
     else:
         print(f"eps={args.eps:.6g} alpha={args.alpha:.6g} phi={args.phi:.6g}: "
               f"{orbit.orbit_type} {{{', '.join(orbit.signature)}}}, "
-              f"mean velocity {orbit.mean_velocity:.10g}")
+              + ", ".join(f"{k.replace('_', ' ')} {v:.10g}" for k, v in orbit.outputs.items()))
         for s in orbit.segments:
             print(f"  {s.triplet or '?':4s} {s.mode:9s} t = {s.t_start:.12f} .. {s.t_end:.12f}")
 

@@ -1,306 +1,394 @@
 """Automatic discovery of the sliding-bifurcation curves in a parameter plane.
 
-1. Sample orbit types on a coarse grid with the simulator.
+1. Sample orbit types on a coarse grid with the simulator (a cell whose
+   simulation fails is "?", counted and reported, never dropped).
 2. Every pair of grid neighbours of different type brackets a curve. Unless a
    curve already computed crosses the bracket, walk from one end towards the
    other until an admissibility margin vanishes (that names the bifurcation),
-   add the condition and continue the curve both ways (``runs.run_branch``).
-   If the walk meets a vanishing segment first, try from the other end.
-3. Completeness: on a finer verification grid every type change must be
-   crossed by a computed curve; the ones that are not are reported.
+   add the condition and continue the curve both ways
+   (:func:`~vdbvp.core.curves.continue_curve`). A walk that finds nothing is
+   recorded as a failure; then the other end is tried.
+3. Where a segment of a curve's orbit vanished, switch signature and go on.
+4. Completeness, both ways: on a finer verification grid every type change
+   must be crossed by a computed curve, and every curve must separate two
+   different orbits (checked by simulating on both sides at sample points;
+   an end that does not is trimmed and reported).
 """
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
-from ..errors import VdbvpError
+from ..core.curves import (Curve, CurveKind, CurveSpec, Failure, Numerics, continue_curve,
+                           switch_at_vanishing)
+from ..core.results import LocateStatus, PointKind, SpecialPoint
 from ..core.simulate import SimOptions, periodic_orbit
-from ..systems import SYSTEMS
+from ..errors import VdbvpError
+from ..systems import resolve
 
 FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.2, substeps=6)
+PREFIX = {CurveKind.CROSSING_SLIDING: "cs", CurveKind.SWITCHING_SLIDING: "ss",
+          CurveKind.ADDING_SLIDING: "ad", CurveKind.GRAZING_SLIDING: "gs",
+          CurveKind.ZERO_DRIFT: "zd"}
+
+
+# ------------------------------------------------------------------ grids
+@lru_cache(maxsize=8)
+def _system(ref):
+    return resolve(ref)
+
+
+def classify(system, params: dict, drift: str | None = None) -> tuple:
+    """(type, error): the orbit type at a point, or the drift direction when ``drift``
+    names a mean output; ("?", message) when the simulation fails."""
+    try:
+        o = periodic_orbit(system, params, FAST)
+    except VdbvpError as exc:
+        return "?", str(exc)
+    if drift is None:
+        return o.orbit_type, ""
+    v = o.output(drift)
+    return ("zero" if abs(v) < 1e-12 else "forward" if v > 0 else "backward"), ""
 
 
 def _row(args):
-    system_name, fixed, xn, yn, xs, y = args
-    system = SYSTEMS[system_name]()
-    out = []
-    for x in xs:
-        try:
-            o = periodic_orbit(system, dict(fixed, **{xn: x, yn: y}), FAST)
-            out.append((o.orbit_type, o.mean_velocity))
-        except VdbvpError:
-            out.append(("?", float("nan")))
-    return out
+    ref, fixed, xn, yn, xs, y, drift = args
+    system = _system(ref) if isinstance(ref, str) else ref
+    return [classify(system, dict(fixed, **{xn: float(x), yn: float(y)}), drift) for x in xs]
 
 
-def type_grid(system, fixed: dict, plane: dict, nx: int, ny: int, workers: int = 1,
-              drift: bool = False):
-    """Orbit types at cell centres: (xs, ys, T) with T[j][i] the type at (xs[i], ys[j]).
+@dataclass
+class TypeGrid:
+    """Orbit types at cell centres: types[j][i] at (xs[i], ys[j]); failed cells are "?"."""
 
-    With ``drift`` the cells hold the direction of progression instead (sign of the
-    mean velocity): "forward", "backward" or "zero" (|v̄| < 1e-12).
-    """
+    xs: np.ndarray
+    ys: np.ndarray
+    types: np.ndarray
+    errors: dict = field(default_factory=dict)     # (i, j) -> message of a "?" cell
+
+
+def type_grid(system_ref, fixed: dict, plane: dict, nx: int, ny: int, workers: int = 1,
+              drift: str | None = None) -> TypeGrid:
     ax, ay = plane["x"], plane["y"]
     xs = ax["min"] + (np.arange(nx) + 0.5) * (ax["max"] - ax["min"]) / nx
     ys = ay["min"] + (np.arange(ny) + 0.5) * (ay["max"] - ay["min"]) / ny
-    jobs = [(system.name, fixed, ax["name"], ay["name"], xs, y) for y in ys]
+    jobs = [(system_ref, fixed, ax["name"], ay["name"], xs, y, drift) for y in ys]
     if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
+        from concurrent.futures import ProcessPoolExecutor
+        with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
             rows = list(pool.map(_row, jobs))
     else:
         rows = [_row(j) for j in jobs]
-    if drift:
-        T = [[("?" if not np.isfinite(v) else "zero" if abs(v) < 1e-12 else
-               "forward" if v > 0 else "backward") for _, v in row] for row in rows]
-    else:
-        T = [[t for t, _ in row] for row in rows]
-    return xs, ys, np.array(T, dtype=object)
+    T = np.array([[t for t, _ in row] for row in rows], dtype=object)
+    errors = {(i, j): e for j, row in enumerate(rows) for i, (t, e) in enumerate(row) if t == "?"}
+    return TypeGrid(xs, ys, T, errors)
 
 
-def brackets(xs, ys, T, periodic_x: bool) -> list:
-    """Neighbour pairs of different type: ((x1, y1), (x2, y2), axis, type1, type2)."""
+@dataclass(frozen=True)
+class Bracket:
+    a: tuple
+    b: tuple
+    axis: str
+    type_a: str
+    type_b: str
+
+    def as_dict(self) -> dict:
+        return {"from": list(map(float, self.a)), "to": list(map(float, self.b)),
+                "types": [self.type_a, self.type_b]}
+
+
+def brackets(grid: TypeGrid, periodic_x: bool, unknown: bool = False) -> list:
+    """Neighbour pairs of different type; with ``unknown`` the pairs with a "?" cell
+    instead (the completeness check counts them as unexplained)."""
     out = []
+    T = grid.types
     ny, nx = T.shape
     for j in range(ny):
         for i in range(nx):
-            nbrs = [(i + 1, j, "x"), (i, j + 1, "y")]
-            for i2, j2, axis in nbrs:
-                if i2 == nx and periodic_x:
-                    continue              # across the wrap; the other side covers it
-                if i2 >= nx or j2 >= ny:
-                    continue
+            for i2, j2, axis in ((i + 1, j, "x"), (i, j + 1, "y")):
+                if (i2 == nx and periodic_x) or i2 >= nx or j2 >= ny:
+                    continue              # across the wrap the other side covers it
                 a, b = T[j, i], T[j2, i2]
-                if a != b and "?" not in (a, b):
-                    out.append(((xs[i], ys[j]), (xs[i2], ys[j2]), axis, a, b))
+                if a != b and (("?" in (a, b)) == unknown):
+                    out.append(Bracket((grid.xs[i], grid.ys[j]), (grid.xs[i2], grid.ys[j2]),
+                                       axis, a, b))
     return out
 
 
-def crossed(curves: list, bracket, period_x: float | None) -> bool:
+def crossed(curves: list, br: Bracket, period_x: float | None) -> bool:
     """Does any computed curve (list of (x, y) arrays) cross the bracket segment?"""
-    (x1, y1), (x2, y2), axis = bracket[:3]
+    (x1, y1), (x2, y2) = br.a, br.b
     for x, y in curves:
         for k in range(len(x) - 1):
             px, py, qx, qy = x[k], y[k], x[k + 1], y[k + 1]
             if period_x and abs(qx - px) > period_x / 2:
                 continue                  # the wrap of a periodic coordinate
-            if axis == "x":               # horizontal bracket at y1
-                if (py - y1) * (qy - y1) <= 0 and py != qy:
-                    xc = px + (y1 - py) * (qx - px) / (qy - py)
-                    if min(x1, x2) <= xc <= max(x1, x2):
-                        return True
-            else:
-                if (px - x1) * (qx - x1) <= 0 and px != qx:
-                    yc = py + (x1 - px) * (qy - py) / (qx - px)
-                    if min(y1, y2) <= yc <= max(y1, y2):
-                        return True
+            if br.axis == "x" and (py - y1) * (qy - y1) <= 0 and py != qy:
+                xc = px + (y1 - py) * (qx - px) / (qy - py)
+                if min(x1, x2) <= xc <= max(x1, x2):
+                    return True
+            elif br.axis == "y" and (px - x1) * (qx - x1) <= 0 and px != qx:
+                yc = py + (x1 - px) * (qy - py) / (qx - px)
+                if min(y1, y2) <= yc <= max(y1, y2):
+                    return True
     return False
 
 
-def discover(cfg: dict, system, settings, options, progress=None, workers: int = 1,
-             on_result=None) -> dict:
+# ------------------------------------------------------------------ discovery
+@dataclass
+class Separation:
+    """The other half of completeness: does the curve separate two different orbits?"""
+
+    samples: int = 0
+    separating: int = 0
+    trimmed: list = field(default_factory=list)     # (end, points removed)
+    equal: list = field(default_factory=list)       # (x, y, type) where both sides agree
+
+    def as_dict(self) -> dict:
+        return {"samples": self.samples, "separating": self.separating,
+                "trimmed": [{"end": e, "points": n} for e, n in self.trimmed],
+                "equal_sides": [{"x": x, "y": y, "type": t} for x, y, t in self.equal]}
+
+
+@dataclass
+class Discovery:
+    grid: TypeGrid
+    verify: TypeGrid
+    curves: list
+    failures: list
+    unexplained: list
+    unclassified: list
+    walks_tried: int
+    separation: dict                                 # curve name -> Separation
+
+    def record(self) -> dict:
+        v = self.verify
+        return {
+            "grid": [len(self.grid.xs), len(self.grid.ys)], "verify": [len(v.xs), len(v.ys)],
+            "xs": v.xs.tolist(), "ys": v.ys.tolist(), "types": v.types.tolist(),
+            "regions": [{"type": t, "cells": c, "x": x, "y": y}
+                        for t, c, x, y in regions(v.xs, v.ys, v.types)],
+            "areas": region_areas(v.xs, v.ys, v.types), "walks_tried": self.walks_tried,
+            "failed_walks": [{"what": f.what, "where": f.where, "error": f.error}
+                             for f in self.failures],
+            "unexplained": [b.as_dict() for b in self.unexplained],
+            "unclassified": [{"x": float(x), "y": float(y), "error": e}
+                             for x, y, e in self.unclassified],
+            "separation": {n: s.as_dict() for n, s in self.separation.items()}}
+
+
+class _Plane:
+    """The run's plane with what discovery needs to measure and name curves in it."""
+
+    def __init__(self, cfg: dict, system):
+        self.cfg, self.system = cfg, system
+        self.box = cfg["plane"]
+        self.xn, self.yn = self.box["x"]["name"], self.box["y"]["name"]
+        var_x = next(v for v in system.parameters if v.name == self.xn)
+        self.period_x = getattr(var_x.domain, "period", None)
+        self.ix = system.parameter_names.index(self.xn)
+        self.iy = system.parameter_names.index(self.yn)
+        self.wx = self.box["x"]["max"] - self.box["x"]["min"]
+        self.wy = self.box["y"]["max"] - self.box["y"]["min"]
+
+    def xy(self, curve: Curve) -> tuple:
+        P = curve.params()
+        x = P[:, self.ix] % self.period_x if self.period_x else P[:, self.ix]
+        return x, P[:, self.iy]
+
+    def distance(self, x, y, curve_xy) -> float:
+        """Distance from (x, y) to a curve's polyline, in units of the plane's box
+        (steps of a curve can be long: its points alone are not enough)."""
+        cx, cy = curve_xy
+        dx = cx - x
+        if self.period_x:
+            dx = (dx + self.period_x / 2) % self.period_x - self.period_x / 2
+        ax, ay = dx / self.wx, (cy - y) / self.wy           # curve relative to the point
+        bx, by = np.diff(ax), np.diff(ay)
+        seg2 = bx * bx + by * by
+        ok = (seg2 > 0) & (np.abs(bx) < 0.5)               # no segment across the wrap
+        lam = np.clip(-(ax[:-1] * bx + ay[:-1] * by) / np.where(ok, seg2, 1.0), 0.0, 1.0)
+        d_seg = np.hypot(ax[:-1] + lam * bx, ay[:-1] + lam * by)[ok]
+        d_pts = np.hypot(ax, ay)
+        return float(min(d_pts.min(), d_seg.min() if d_seg.size else np.inf))
+
+    def duplicate(self, new, curves, tol: float = 2e-3) -> bool:
+        """Do most points of ``new`` lie on one curve already found?"""
+        return any(np.mean([self.distance(a, b, c) < tol for a, b in zip(*new)]) > 0.5
+                   for c in curves)
+
+
+def discover(cfg: dict, system, numerics: Numerics, progress=None, workers: int = 1,
+             on_result=None) -> Discovery:
     """Find every curve of the plane ``cfg['plane']``; see the module docstring."""
-    from .runs import RunError, run_branch
-    d = cfg["discover"]
-    plane, fixed = cfg["plane"], cfg["fixed"]
-    xn, yn = plane["x"]["name"], plane["y"]["name"]
-    var_x = next(v for v in system.parameters if v.name == xn)
-    period_x = getattr(var_x.domain, "period", None)
-    drift = d.get("kind", "sliding") == "zero_drift"
-    xs, ys, T = type_grid(system, fixed, plane, *d["grid"], workers=workers, drift=drift)
-    results, curves, tried = [], [], 0
-    counters, used = {}, set()
-    for br in brackets(xs, ys, T, periodic_x=period_x is not None):
-        if crossed(curves, br, period_x):
-            continue
-        (x1, y1), (x2, y2), axis, ta, tb = br
-        name_axis = xn if axis == "x" else yn
-        lo, hi = (x1, x2) if axis == "x" else (y1, y2)
-        pad = 0.05 * (hi - lo)
-        # walk from the simpler orbit: on the other side the extra segment is the one
-        # that vanishes on the curve, a degenerate place to continue from
-        walks = [((x1, y1), "up", ta), ((x2, y2), "down", tb)]
-        if not drift:
-            walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
-        for (sx, sy), direction, _ in walks:
-            tried += 1
-            spec = {"name": "?", "kind": "zero_drift" if drift else "auto", "start": {xn: float(sx), yn: float(sy)},
-                    "locate": {"parameter": name_axis, "direction": direction},
-                    "locate_box": (lo - pad, hi + pad), "max_steps": d.get("max_steps", 400)}
-            try:
-                res = run_branch(cfg, spec, system, settings, options, progress=progress)
-            except (RunError, VdbvpError):
-                continue
-            kind = res["condition"].kind
-            prefix = {"crossing_sliding": "cs", "switching_sliding": "ss",
-                      "adding_sliding": "ad", "zero_drift": "zd"}.get(kind, "c")
-            two = res["continuation"]
-            P = np.array([two.params_of(c.u) for c in res["charts"]])
-            ix, iy = system.parameter_names.index(xn), system.parameter_names.index(yn)
-            cx = P[:, ix] % period_x if period_x else P[:, ix]
-            if _duplicate((cx, P[:, iy]), curves, plane, period_x):
-                break                     # found twice: the first copy stays
-            spec["name"] = _name_for((cx, P[:, iy]), prefix, d.get("names", {}), used,
-                                     counters, plane, period_x)
-            used.add(spec["name"])
-            spec["kind"] = kind
-            spec["found_between"] = [ta, tb]
-            curves.append((cx, P[:, iy]))
-            results.append(res)
-            if on_result:
-                on_result(res)
-            # where a segment of this curve's orbit vanished, switch signature and go on
-            for nxt in switch_at_vanishing(res, cfg, system, settings, options, progress):
-                Q = np.array([nxt["continuation"].params_of(c.u) for c in nxt["charts"]])
-                qx = Q[:, ix] % period_x if period_x else Q[:, ix]
-                if _duplicate((qx, Q[:, iy]), curves, plane, period_x):
-                    continue
-                kind2 = nxt["condition"].kind
-                p2 = {"crossing_sliding": "cs", "switching_sliding": "ss",
-                      "adding_sliding": "ad", "zero_drift": "zd"}.get(kind2, "c")
-                nxt["branch"]["name"] = _name_for((qx, Q[:, iy]), p2, d.get("names", {}), used,
-                                                  counters, plane, period_x)
-                used.add(nxt["branch"]["name"])
-                curves.append((qx, Q[:, iy]))
-                results.append(nxt)
-                if on_result:
-                    on_result(nxt)
-            break
+    d, plane = cfg["discover"], _Plane(cfg, system)
+    ref = cfg.get("system", system)
+    drift = _drift_output(system) if d.get("kind", "sliding") == "zero_drift" else None
+    grid = type_grid(ref, cfg["fixed"], cfg["plane"], *d["grid"], workers=workers, drift=drift)
+    check = (lambda c: check_separation(c, system, cfg["fixed"], plane, drift))  # noqa: E731
+    state = _State(plane, d.get("names", {}), on_result, check)
+    for br in brackets(grid, plane.period_x is not None):
+        if not crossed(state.xys, br, plane.period_x):
+            _bracket(cfg, system, numerics, plane, br, drift, state, progress)
     fine = d.get("verify", [2 * d["grid"][0], 2 * d["grid"][1]])
-    fxs, fys, FT = type_grid(system, fixed, plane, *fine, workers=workers, drift=drift)
-    missing = [b for b in brackets(fxs, fys, FT, periodic_x=period_x is not None)
-               if not crossed(curves, b, period_x)]
-    return {"results": results, "grid": (xs, ys, T), "verify_grid": (fxs, fys, FT),
-            "unexplained": missing, "walks_tried": tried}
+    verify = type_grid(ref, cfg["fixed"], cfg["plane"], *fine, workers=workers, drift=drift)
+    periodic = plane.period_x is not None
+    missing = [b for b in brackets(verify, periodic) if not crossed(state.xys, b, plane.period_x)]
+    missing += brackets(verify, periodic, unknown=True)
+    unclassified = [(verify.xs[i], verify.ys[j], e) for (i, j), e in verify.errors.items()]
+    unclassified += [(grid.xs[i], grid.ys[j], e) for (i, j), e in grid.errors.items()]
+    return Discovery(grid, verify, state.curves, state.failures, missing, unclassified,
+                     state.tried, state.separation)
 
 
-def switch_at_vanishing(res: dict, cfg, system, settings, options, progress=None) -> list:
-    """Curves that continue ``res`` past an end where a segment's duration vanished.
+def _drift_output(system) -> str:
+    from ..core.curves import default_output
+    return default_output(system)
 
-    The end solution is restarted without that segment (``restart_signature``), the
-    same condition is re-indexed onto the shorter signature and continued; only
-    the direction whose orbit stays admissible is kept. Its first point is
-    labelled C2 (the codimension-two point where the two curves meet).
-    """
-    import re
 
-    from ..core.conditions import crossing_sliding, switching_sliding, zero_drift
-    from ..core.continuation import Continuation
-    from ..core.restart import restart_signature
-    from .runs import _boxes
-    two, cond = res["continuation"], res["condition"]
-    if two.problem.splits or cond.kind not in ("crossing_sliding", "switching_sliding",
-                                               "zero_drift"):
-        return []
-    axes = [cfg["plane"][a]["name"] for a in ("x", "y")]
-    out = []
-    for half in res["halves"]:
-        end = half.charts[-1]
-        sol = two.solution(end.u)
-        T = sol.durations
-        d = int(np.argmin(T))
-        if T[d] > 1e-6 or len(two.problem.signature) < 3:
-            continue
-        sig = [t for i, t in enumerate(two.problem.signature) if i != d]
-        if cond.kind == "zero_drift":
-            new = zero_drift()
-        else:
-            m = re.search(r"\((\w+) at start of segment (\d+)\)", cond.name)
-            ev, seg = m.group(1), int(m.group(2))
-            if seg - 1 == d:
-                continue
-            seg2 = seg - 1 if d < seg - 1 else seg
-            new = (crossing_sliding if cond.kind == "crossing_sliding" else
-                   switching_sliding)(seg2, ev, "start")
+@dataclass
+class _State:
+    plane: _Plane
+    names: dict
+    on_result: object
+    check: object
+    curves: list = field(default_factory=list)
+    xys: list = field(default_factory=list)
+    failures: list = field(default_factory=list)
+    separation: dict = field(default_factory=dict)
+    used: set = field(default_factory=set)
+    counters: dict = field(default_factory=dict)
+    tried: int = 0
+
+    def add(self, curve: Curve) -> bool:
+        xy = self.plane.xy(curve)
+        if self.plane.duplicate(xy, self.xys):
+            return False                      # found twice: the first copy stays
+        curve.name = self._name(xy, PREFIX.get(curve.kind, "c"))
+        self.used.add(curve.name)
+        self.separation[curve.name] = self.check(curve)     # may trim the curve's ends
+        self.curves.append(curve)
+        self.xys.append(self.plane.xy(curve))
+        if self.on_result:
+            self.on_result(curve)
+        return True
+
+    def _name(self, xy, prefix: str) -> str:
+        """The name of the point a curve passes through (e.g. the paper's cs1), else the
+        next free ``<prefix><n>`` that no named point reserves."""
+        for name, (x, y) in self.names.items():
+            if name not in self.used and self.plane.distance(x, y, xy) < 0.02:
+                return name
+        while True:
+            self.counters[prefix] = self.counters.get(prefix, 0) + 1
+            name = f"{prefix}{self.counters[prefix]}"
+            if name not in self.used and name not in self.names:
+                return name
+
+
+def _bracket(cfg, system, numerics, plane: _Plane, br: Bracket, drift, state: _State,
+             progress) -> None:
+    """Walk across one bracket (from the simpler orbit first) and keep what it finds."""
+    lo, hi = (br.a[0], br.b[0]) if br.axis == "x" else (br.a[1], br.b[1])
+    pad = 0.05 * (hi - lo)
+    walks = [(br.a, 1, br.type_a), (br.b, -1, br.type_b)]
+    if drift is None:
+        # from the simpler orbit: on the other side the extra segment is the one that
+        # vanishes on the curve, a degenerate place to continue from
+        walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
+    d = cfg["discover"]
+    bounds = {plane.xn: (plane.box["x"]["min"], plane.box["x"]["max"]),
+              plane.yn: (plane.box["y"]["min"], plane.box["y"]["max"])}
+    for (sx, sy), direction, _ in walks:
+        state.tried += 1
+        spec = CurveSpec(start=dict(cfg["fixed"], **{plane.xn: float(sx), plane.yn: float(sy)}),
+                         plane=(plane.xn, plane.yn), locate=plane.xn if br.axis == "x" else plane.yn,
+                         direction=direction,
+                         kind=CurveKind.ZERO_DRIFT if drift else CurveKind.AUTO,
+                         boxes=bounds, locate_box=(lo - pad, hi + pad), output=drift,
+                         max_steps=d.get("max_steps", 400))
         try:
-            start = restart_signature(sol, sig)
-            nxt = Continuation(start.bvp.problem, axes, dict(cfg["fixed"]), [new], settings,
-                               options, _boxes(cfg, system, axes))
-            where = start.params
-            w0 = start.w
-            u0 = nxt.u_of(w0, where)
-            # margins that are zero at the switch are watched too, after two steps:
-            # one of them is held by the condition, the others end the new curve
-            held = {k for k, m in nxt.margins(u0).items() if abs(m.value) < 1e-6}
-            nxt.watch_margins(u0, grace=2)
-            cond_key = next((mo.name for mo in nxt.manifold.monitors
-                             if mo.grace and _holds(nxt, mo, new)), None)
-            nxt.manifold.monitors[:] = [mo for mo in nxt.manifold.monitors if mo.name != cond_key]
-            best = None
-            for sign in (-1, 1):
-                br = nxt.run(nxt.start(w0, where, {axes[0]: sign}), progress=progress)
-                if len(br.charts) < 4:
-                    continue
-                probe = nxt.margins(br.charts[2].u)
-                if any(probe[k].value < -1e-9 for k in held if k in probe and
-                       f"seg{k[0]} {probe[k].triplet}: {k[1]}" != cond_key):
-                    continue              # that way the shorter signature is no orbit
-                if best is None or len(br.charts) > len(best.charts):
-                    best = br
-        except VdbvpError:
+            curve = continue_curve(system, spec, numerics, progress)
+        except VdbvpError as exc:
+            state.failures.append(Failure(f"walk across {br.type_a}|{br.type_b}",
+                                          {plane.xn: float(sx), plane.yn: float(sy)}, str(exc)))
             continue
-        if best is None:
-            continue
-        best.charts[0].label, best.charts[0].note = "C2", "signature switch"
-        spec = {"name": "?", "kind": new.kind, "start": {a: where[a] for a in axes},
-                "switched_from": res["branch"]["name"], "found_between": ["C2", "C2"]}
-        out.append({"branch": spec, "continuation": nxt, "charts": best.charts,
-                    "halves": [best], "locate": {"stop": "signature switch", "point": where,
-                                                 "steps": 0},
-                    "condition": new, "signature": start.bvp.problem.signature,
-                    "wall_time": best.wall_time})
-    return out
+        curve.found_between = (br.type_a, br.type_b)
+        if state.add(curve):
+            for nxt in switch_at_vanishing(curve, numerics, progress):
+                if isinstance(nxt, Failure):
+                    state.failures.append(nxt)
+                else:
+                    nxt.found_between = ("C2", "C2")
+                    state.add(nxt)
+        return
 
 
-def _holds(cont, monitor, cond) -> bool:
-    """Is this zero margin the one the condition holds (its guard at the same boundary)?"""
-    import re
-    m = re.search(r"at start of segment (\d+)", cond.name)
-    if not m:
+# ------------------------------------------------------- separation (check 2)
+def check_separation(curve: Curve, system, fixed: dict, plane: _Plane, drift,
+                     samples: int = 8, delta: float = 3e-3) -> Separation:
+    """Classify both sides of the curve at sample points (offset ``delta`` of the box
+    along the normal); trim an end whose samples do not separate two orbit types."""
+    x, y = plane.xy(curve)
+    n = len(x)
+    sep = Separation()
+    if n < 5:
+        return sep
+    idx = np.unique(np.linspace(1, n - 2, min(samples, n - 2)).round().astype(int))
+    ok = {}
+    for k in idx:
+        ok[int(k)] = _separates(curve, system, fixed, plane, drift, x, y, int(k), delta, sep)
+    sep.samples, sep.separating = len(ok), sum(ok.values())
+    good = [k for k, v in ok.items() if v]
+    if good and len(good) < len(ok):
+        _trim(curve, sep, min(good), max(good), ok)
+    return sep
+
+
+def _separates(curve, system, fixed, plane: _Plane, drift, x, y, k, delta, sep) -> bool:
+    dx = np.array([x[k + 1] - x[k - 1], y[k + 1] - y[k - 1]]) / [plane.wx, plane.wy]
+    if plane.period_x and abs(x[k + 1] - x[k - 1]) > plane.period_x / 2:
+        return True                      # across the wrap: no normal here, not judged
+    nrm = np.array([-dx[1], dx[0]]) / (np.hypot(*dx) or 1.0) * delta
+    sides = []
+    for s in (-1, 1):
+        px = x[k] + s * nrm[0] * plane.wx
+        py = y[k] + s * nrm[1] * plane.wy
+        pt = dict(fixed, **{plane.xn: float(px), plane.yn: float(py)})
+        sides.append(classify(system, pt, drift)[0])
+    if sides[0] == sides[1] and "?" not in sides:
+        sep.equal.append((float(x[k]), float(y[k]), sides[0]))
         return False
-    seg = int(m.group(1))
-    nseg = len(cont.problem.triplets)
-    before = (seg - 2) % nseg + 1        # the guard sits at the end of the previous segment
-    return monitor.name.startswith(f"seg{before} ") and "guard" in monitor.name
+    return True
 
 
-def _scaled_distance(x, y, curve, plane, period_x) -> float:
-    """Distance from (x, y) to a curve's points, in units of the plane's box."""
-    cx, cy = curve
-    wx = plane["x"]["max"] - plane["x"]["min"]
-    wy = plane["y"]["max"] - plane["y"]["min"]
-    dx = np.abs(cx - x)
-    if period_x:
-        dx = np.minimum(dx, period_x - dx)
-    return float(np.min(np.hypot(dx / wx, (cy - y) / wy)))
+def _trim(curve: Curve, sep: Separation, first: int, last: int, ok: dict) -> None:
+    """Cut the branch to the samples that separate (ends only; interior gaps are reported)."""
+    bad_lo = [k for k, v in ok.items() if not v and k < first]
+    bad_hi = [k for k, v in ok.items() if not v and k > last]
+    br = curve.branch
+    lo = max(bad_lo) + 1 if bad_lo else 0
+    hi = min(bad_hi) - 1 if bad_hi else len(br.points) - 1
+    if bad_lo:
+        sep.trimmed.append(("start", lo))
+    if bad_hi:
+        sep.trimmed.append(("end", len(br.points) - 1 - hi))
+    keep = [sp for sp in br.special_points if lo <= sp.index <= hi]
+    br.points = br.points[lo: hi + 1]
+    br.special_points = [sp.shifted(-lo) for sp in keep]
+    for end, at in (("start", 0), ("end", len(br.points) - 1)):
+        if any(e == end for e, _ in sep.trimmed):
+            br.special_points.append(SpecialPoint(
+                PointKind.EP, at, LocateStatus.NOT_CONVERGED, float("nan"),
+                what="trimmed: beyond here the curve does not separate two orbit types",
+                terminal=True))
+    br.special_points.sort(key=lambda sp: sp.index)
 
 
-def _duplicate(new, curves, plane, period_x, tol: float = 2e-3) -> bool:
-    """Do most points of ``new`` lie on one curve already found?"""
-    x, y = new
-    for c in curves:
-        near = [_scaled_distance(a, b, c, plane, period_x) < tol for a, b in zip(x, y)]
-        if np.mean(near) > 0.5:
-            return True
-    return False
-
-
-def _name_for(curve, prefix: str, names: dict, used: set, counters: dict, plane,
-              period_x) -> str:
-    """The name of the point a curve passes through (e.g. the paper's cs1), else the
-    next free ``<prefix><n>`` that no named point reserves."""
-    for name, (x, y) in names.items():
-        if name not in used and _scaled_distance(x, y, curve, plane, period_x) < 0.02:
-            return name
-    while True:
-        counters[prefix] = counters.get(prefix, 0) + 1
-        name = f"{prefix}{counters[prefix]}"
-        if name not in used and name not in names:
-            return name
-
-
+# ------------------------------------------------------------------ regions
 def regions(xs, ys, T) -> list:
     """Connected regions of equal type: [(type, cells, x, y)], with (x, y) the cell
     deepest inside the region (a band's centroid can lie in another region)."""

@@ -74,13 +74,15 @@ def draw_orbit(axes, orbit, periods=None, title=None) -> None:
     ax.legend(loc="best", fontsize=8)
     p = orbit.params
     head = title or ", ".join(f"{k} = {v:.4g}" for k, v in p.items())
-    ax.set_title(f"{head}\n{orbit.orbit_type}: {{{', '.join(orbit.signature)}}}, "
-                 f"v̄ = {orbit.mean_velocity:.6g}", fontsize=10)
+    outs = ", ".join(f"{k} = {v:.6g}" for k, v in orbit.outputs.items())
+    ax.set_title(f"{head}\n{orbit.orbit_type}: {{{', '.join(orbit.signature)}}}, {outs}",
+                 fontsize=10)
     if periods:
         ax2 = axes[1]
         t = np.linspace(0, periods * orbit.period, 200 * periods)
         ax2.plot(t, orbit.displacement(t), color="k", lw=1.5)
-        ax2.plot(t, orbit.mean_velocity * t, color="0.5", ls="--", lw=1, label="v̄ t")
+        q = next(iter(orbit.system.quadratures))
+        ax2.plot(t, orbit.mean(q) * t, color="0.5", ls="--", lw=1, label=f"mean rate of {q} × t")
         ax2.set_xlabel("t")
         ax2.set_ylabel("x")
         ax2.set_xlim(0, t[-1])

@@ -4,44 +4,107 @@ A BVP solution of a given signature solves the segment equations whether or
 not the system would really follow that sequence of modes. It is admissible
 when every margin below is positive:
 
-* ``duration``: each segment has positive length;
-* the mode's ``inside`` conditions (e.g. v > 0 in forward slip, |sin t| <=
-  eps f_n in stick) at interior local minima (and at the artificial t = 0
-  cut of an anchored orbit); a physical segment end is judged by the two
-  margins that follow, so a zero is not counted twice;
-* ``transversal``: each physical event is crossed in its direction, i.e.
+* ``DURATION``: each segment has positive length;
+* ``INSIDE``: the mode's ``inside`` conditions (e.g. v > 0 in forward slip,
+  |sin t| <= eps f_n in stick) at interior local minima (and at the
+  artificial t = 0 cut of an anchored orbit); a physical segment end is
+  judged by the two margins that follow, so a zero is not counted twice;
+* ``TRANSVERSAL``: each physical event is crossed in its direction, i.e.
   direction * dh/dt > 0 at the segment's end;
-* ``guard``: the mode entered at each boundary is the one the transition
-  rules select (the first rule whose guards are all positive).
+* ``GUARD``: the mode entered at each boundary is the one the transition
+  rules select (the first rule whose guards are all positive);
+* ``CUT``: a segment split at an interior point (adding- and grazing-sliding
+  conditions act there) has both parts of positive length; a part reaching
+  zero is where the tangency leaves the segment, a codimension-two point.
 
-A margin passing through zero under continuation is a sliding bifurcation
-(crossing-sliding: a guard; adding-sliding: an interior stick minimum; a
-vanishing segment: a duration).
+A margin passing through zero under continuation is a sliding bifurcation;
+:func:`point_kind` names which. The rules live here once; two evaluators feed
+them: :func:`admissibility` samples any :class:`Orbit` (simulated or not),
+:class:`NodeMargins` evaluates a collocation BVP's nodes in one CasADi call,
+cheap enough for every continuation step.
 """
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 from scipy.optimize import minimize_scalar
 
 from .orbit import Orbit
+from .results import PointKind
+
+
+class MarginKind(enum.Enum):
+    DURATION = "duration"
+    INSIDE = "inside"
+    TRANSVERSAL = "transversal"
+    GUARD = "guard"
+    CUT = "cut"          # a split segment's part: the interior cut reaches a segment end
+
+
+@dataclass(frozen=True, order=True)
+class MarginKey:
+    """Which margin: segment (1-based, in signature order), kind and a label
+    (the inside condition's label, the event, or ``mode -> next mode``)."""
+
+    segment: int
+    kind: MarginKind
+    label: str = ""
+
+    def __str__(self) -> str:
+        what = self.kind.value + (f" {self.label}" if self.label else "")
+        return f"seg{self.segment} {what}"
 
 
 @dataclass(frozen=True)
 class Margin:
-    segment: int          # 1-based, in the orbit's anchored order
+    key: MarginKey
     triplet: str | None
-    condition: str
     value: float
     t: float
+
+    @property
+    def segment(self) -> int:
+        return self.key.segment
+
+    @property
+    def kind(self) -> MarginKind:
+        return self.key.kind
+
+    @property
+    def condition(self) -> str:
+        """For people: ``guard: forward -> backward``, ``v>0``, ``duration``, ..."""
+        k = self.key
+        if k.kind is MarginKind.INSIDE:
+            return k.label
+        if k.kind is MarginKind.DURATION:
+            return "duration"
+        return f"{k.kind.value}{':' if k.kind is MarginKind.GUARD else ''} {k.label}"
+
+
+def point_kind(system, key: MarginKey, mode: str) -> PointKind:
+    """The sliding bifurcation a margin's zero stands for, in a segment of ``mode``."""
+    if key.kind is MarginKind.GUARD:
+        return PointKind.CS
+    if key.kind is MarginKind.DURATION:
+        return PointKind.SV
+    if key.kind is MarginKind.TRANSVERSAL:
+        return PointKind.TG
+    if key.kind is MarginKind.CUT:
+        return PointKind.C2
+    return PointKind.AS if mode in system.sliding else PointKind.GS
 
 
 @dataclass
 class Admissibility:
     margins: list
     tol: float
+
+    def __getitem__(self, key: MarginKey) -> Margin:
+        return next(m for m in self.margins if m.key == key)
 
     @property
     def worst(self) -> Margin:
@@ -65,61 +128,7 @@ class Admissibility:
         return ("admissible" if self.ok else "NOT admissible") + "\n" + "\n".join(rows)
 
 
-def admissibility(orbit: Orbit, samples: int = 48, tol: float = 1e-9,
-                  active_tol: float = 1e-8) -> Admissibility:
-    sysm = orbit.system
-    num = sysm.numeric()
-    p = sysm.parameter_vector(orbit.params)
-    n = len(sysm.states)
-    segs = orbit.segments
-    margins = []
-    wraps = [bool(sysm.wrap) and (s.event, s.reset) == sysm.wrap for s in segs]
-    for i, seg in enumerate(segs, start=1):
-        wrap_end, wrap_start = wraps[i - 1], wraps[i - 2]
-        margins.append(Margin(i, seg.triplet, "duration", seg.duration, seg.t_start))
-        fn = num.inside.get(seg.mode)
-        if fn is not None and seg.duration > 0:
-            labels = list(sysm.inside[seg.mode])
-
-            def cond(t, fn=fn, seg=seg):
-                return np.asarray(fn(seg.states(t)[:n], p)).ravel()
-            # Chebyshev-spaced samples resolve the segment ends, where minima sit
-            x = 0.5 * (1 - np.cos(np.linspace(0, np.pi, samples)))
-            ts = seg.t_start + x * seg.duration
-            vals = np.array([cond(t) for t in ts])
-            for j, label in enumerate(labels):
-                # end values count only at the artificial wrap cut: a physical
-                # boundary is judged by the guard and transversality margins
-                cands = [(v, t) for v, t, cut in ((vals[0, j], ts[0], wrap_start),
-                                                  (vals[-1, j], ts[-1], wrap_end))
-                         if cut and abs(v) > active_tol]
-                for q in range(1, samples - 1):
-                    if vals[q, j] <= vals[q - 1, j] and vals[q, j] <= vals[q + 1, j]:
-                        r = minimize_scalar(lambda t: cond(t)[j], bounds=(ts[q - 1], ts[q + 1]),
-                                            method="bounded", options={"xatol": 1e-12})
-                        cands.append((float(r.fun), float(r.x)))
-                if cands:
-                    v, t = min(cands)
-                    margins.append(Margin(i, seg.triplet, label, float(v), t))
-        if sysm.wrap and (seg.event, seg.reset) == sysm.wrap:
-            continue
-        tr = sysm.transitions.get((seg.mode, seg.event))
-        y_end = seg.dense(seg.t_end)[:n]
-        rate = float(num.event_rate(seg.event, seg.mode)(y_end, p))
-        margins.append(Margin(i, seg.triplet, f"transversal {seg.event}", tr.direction * rate,
-                              seg.t_end))
-        nxt = segs[i % len(segs)]
-        y_new = np.asarray(num.reset[tr.reset](y_end, p)).ravel()
-        margins.append(Margin(i, seg.triplet, f"guard: {seg.mode} -> {nxt.mode}",
-                              _guard_margin(num, tr.rules, nxt.mode, y_new, p), seg.t_end))
-    return Admissibility(margins, tol)
-
-
-def _guard_margin(num, rules, target: str, y, p) -> float:
-    return guard_margin([(rule.mode, num.guard_values(rule, y, p).min() if rule.guards
-                          else np.inf) for rule in rules], target)
-
-
+# ------------------------------------------------------------------ the rules
 def guard_margin(lowest: list, target: str) -> float:
     """> 0 iff the rules pick ``target``: its guards hold and every earlier rule fails.
 
@@ -133,136 +142,218 @@ def guard_margin(lowest: list, target: str) -> float:
     return -np.inf
 
 
+def _local_minima(c: np.ndarray, exclude=()) -> list:
+    """Indices of interior local minima of the node values ``c``."""
+    idx = np.nonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:]))[0] + 1
+    return [int(q) for q in idx if q not in exclude]
+
+
+def _inside(k, name, labels, ts, vals, refine, ends=(), exclude=(), active_tol=0.0) -> list:
+    """INSIDE margins of segment ``k`` (triplet ``name``) from node values (nodes x labels).
+
+    ``refine(j, q)`` improves the minimum of label j near node q; ``ends``
+    lists node positions whose own value counts (an artificial cut) unless it
+    is within ``active_tol`` of zero there.
+    """
+    out = []
+    for j, label in enumerate(labels):
+        c = vals[:, j]
+        cands = [(float(c[q]), float(ts[q])) for q in ends if abs(c[q]) > active_tol]
+        cands += [refine(j, q) for q in _local_minima(c, exclude)]
+        if cands:
+            v, t = min(cands)
+            out.append(Margin(MarginKey(k, MarginKind.INSIDE, label), name, float(v), t))
+    return out
+
+
+def _boundary(k, name, mode, event, rate: float, lowest: list, target: str,
+              t_end: float) -> list:
+    """TRANSVERSAL and GUARD margins at the physical end of segment k."""
+    tr_key = MarginKey(k, MarginKind.TRANSVERSAL, event)
+    g_key = MarginKey(k, MarginKind.GUARD, f"{mode} -> {target}")
+    return [Margin(tr_key, name, float(rate), t_end),
+            Margin(g_key, name, guard_margin(lowest, target), t_end)]
+
+
+def _is_wrap(system, trip) -> bool:
+    return bool(system.wrap) and (trip.event, trip.reset) == system.wrap
+
+
+# --------------------------------------------------- evaluator 1: any orbit
+def admissibility(orbit: Orbit, samples: int = 48, tol: float = 1e-9,
+                  active_tol: float = 1e-8) -> Admissibility:
+    """Margins of an orbit from its dense output (minima refined on it)."""
+    sysm = orbit.system
+    num = sysm.numeric()
+    p = sysm.parameter_vector(orbit.params)
+    n = len(sysm.states)
+    segs = orbit.segments
+    wraps = [_is_wrap(sysm, s) for s in segs]
+    margins = []
+    x = 0.5 * (1 - np.cos(np.linspace(0, np.pi, samples)))    # Chebyshev: resolves the ends
+    for i, seg in enumerate(segs, start=1):
+        margins.append(Margin(MarginKey(i, MarginKind.DURATION), seg.triplet, seg.duration,
+                              seg.t_start))
+        fn = num.inside.get(seg.mode)
+        if fn is not None and seg.duration > 0:
+            def cond(t, fn=fn, seg=seg):
+                return np.asarray(fn(seg.states(t)[:n], p)).ravel()
+            ts = seg.t_start + x * seg.duration
+            vals = np.array([cond(t) for t in ts])
+
+            def refine(j, q, ts=ts, cond=cond):
+                r = minimize_scalar(lambda t: cond(t)[j], bounds=(ts[q - 1], ts[q + 1]),
+                                    method="bounded", options={"xatol": 1e-12})
+                return float(r.fun), float(r.x)
+            # end values count only at the artificial wrap cut
+            ends = [q for q, cut in ((0, wraps[i - 2]), (samples - 1, wraps[i - 1])) if cut]
+            margins += _inside(i, seg.triplet, list(sysm.inside[seg.mode]), ts, vals, refine,
+                               ends, active_tol=active_tol)
+        if wraps[i - 1]:
+            continue
+        tr = sysm.transitions[(seg.mode, seg.event)]
+        y_end = seg.dense(seg.t_end)[:n]
+        rate = tr.direction * float(num.event_rate(seg.event, seg.mode)(y_end, p))
+        y_new = np.asarray(num.reset[tr.reset](y_end, p)).ravel()
+        lowest = [(r.mode, num.guard_values(r, y_new, p).min() if r.guards else np.inf)
+                  for r in tr.rules]
+        margins += _boundary(i, seg.triplet, seg.mode, seg.event, rate, lowest,
+                             segs[i % len(segs)].mode, seg.t_end)
+    return Admissibility(margins, tol)
+
+
+# ------------------------------------------- evaluator 2: collocation nodes
 class NodeMargins:
     """The margins of :func:`admissibility` for a DiscreteBVP, from one CasADi call.
 
     Inside conditions are evaluated at every collocation node; an interior
     local minimum is refined by the parabola through its node and neighbours.
-    Cheap enough to monitor at every continuation step. Segments are numbered
-    as in the signature (the two parts of a split segment are one segment).
+    Segments are numbered as in the signature (the two parts of a split
+    segment are one segment).
     """
 
     def __init__(self, bvp):
-        import casadi as ca
-        sysm, prob = bvp.system, bvp.problem
-        self.bvp, self.sysm = bvp, sysm
-        num = sysm.numeric()
-        y, p = sysm.y, sysm.p
-        w = bvp.w_sym
-        outs, self.layout = [], []
-        pos = [0]                                     # flat index of the next output
+        self.bvp, self.sysm = bvp, bvp.system
+        self._outs, self._pos = [], 0
+        self.layout = [self._segment(k, idx) for k, idx in sorted(_pieces_of(bvp.problem).items())]
+        self.fn = ca.Function("margins", [bvp.w_sym, bvp.p_sym], [ca.vertcat(*self._outs)])
+        del self._outs
 
-        def put(expr):
-            expr = ca.SX(expr)
-            outs.append(expr)
-            pos[0] += expr.numel()
-            return pos[0] - expr.numel()
-        pieces_of = {}
-        for i, (trip, lab, _) in enumerate(prob.pieces):
-            pieces_of.setdefault(int(lab[3:].rstrip("ab")), []).append(i)
-        self.segments = sorted(pieces_of)
-        for k in self.segments:
-            idx = pieces_of[k]
-            trip = prob.pieces[idx[0]][0]
-            rec = {"k": k, "trip": trip, "pieces": idx}
-            T = sum(bvp.duration_expr(i) for i in idx)
-            rec["T"] = put(T)
-            fn = num.inside.get(trip.mode)
-            if fn is not None:
-                cols, taus = [], []
-                t_off = 0
-                for i in idx:
-                    m = bvp.meshes[i]
-                    ws, Ti = bvp.segment_unknowns(w, i)
-                    for kk, Z in m.intervals(ws):
-                        for r in range(m.d + 1):
-                            cols.append(fn(Z[:, r], p))
-                            taus.append((i, m.mesh[kk] + m.h[kk] * m.c[r]))
-                    cols.append(fn(m.end(ws), p))
-                    taus.append((i, 1.0))
-                first = put(cols[0])
-                for col in cols[1:]:
-                    put(col)
-                rec["inside"] = (first, len(cols), list(sysm.inside[trip.mode]))
-                pi = np.array([i for i, _ in taus])
-                ta = np.array([tau for _, tau in taus])
-                # the cut of a split segment appears as the end of one part and the
-                # start of the next: keep one
-                keep = np.ones(len(taus), bool)
-                keep[1:] = ~((pi[1:] != pi[:-1]) & (ta[1:] == 0.0))
-                # the cut itself is held on the boundary by its condition: no margin there
-                kept_pi = pi[keep]
-                cuts = set(np.nonzero(kept_pi[1:] != kept_pi[:-1])[0].tolist())
-                rec["taus"] = (pi, ta, keep, cuts)
-            y_end = bvp.end_expr(idx[-1])
-            if not (sysm.wrap and (trip.event, trip.reset) == sysm.wrap):
-                tr = sysm.transitions[(trip.mode, trip.event)]
-                rate = ca.jtimes(sysm.events[trip.event], y, sysm.modes[trip.mode])
-                rec["transversal"] = put(tr.direction * ca.substitute(rate, y, y_end))
-                y_new = ca.substitute(sysm.resets[tr.reset], y, y_end)
-                nxt = prob.triplets[k % len(prob.triplets)]
-                guards = []
-                for rule in tr.rules:
-                    if rule.guards:
-                        g = ca.substitute(ca.vertcat(*rule.guards), y, y_new)
-                        guards.append((rule.mode, put(g), g.numel()))
-                    else:
-                        guards.append((rule.mode, None, 0))
-                rec["guards"] = (nxt.mode, guards, tr)
-            self.layout.append(rec)
-        self.fn = ca.Function("margins", [w, p], [ca.vertcat(*outs)])
+    def _put(self, expr) -> int:
+        expr = ca.SX(expr)
+        self._outs.append(expr)
+        self._pos += expr.numel()
+        return self._pos - expr.numel()
+
+    def _segment(self, k: int, idx: list) -> dict:
+        bvp, sysm = self.bvp, self.sysm
+        trip = bvp.problem.pieces[idx[0]][0]
+        rec = {"k": k, "trip": trip, "pieces": idx,
+               "T": self._put(sum(bvp.duration_expr(i) for i in idx))}
+        if len(idx) == 2:
+            rec["cut"] = self._put(ca.vertcat(*[bvp.duration_expr(i) for i in idx]))
+        fn = sysm.numeric().inside.get(trip.mode)
+        if fn is not None:
+            rec["inside"] = self._inside_nodes(idx, fn, list(sysm.inside[trip.mode]))
+        if not _is_wrap(sysm, trip):
+            rec["boundary"] = self._boundary_exprs(k, trip, bvp.end_expr(idx[-1]))
+        return rec
+
+    def _inside_nodes(self, idx, fn, labels):
+        """Inside values at every node of the segment's pieces; node positions kept."""
+        bvp = self.bvp
+        cols, pi, ta = [], [], []
+        for i in idx:
+            m = bvp.meshes[i]
+            ws, _ = bvp.segment_unknowns(bvp.w_sym, i)
+            for kk, Z in m.intervals(ws):
+                for r in range(m.d + 1):
+                    cols.append(fn(Z[:, r], bvp.p_sym))
+                    pi.append(i)
+                    ta.append(m.mesh[kk] + m.h[kk] * m.c[r])
+            cols.append(fn(m.end(ws), bvp.p_sym))
+            pi.append(i)
+            ta.append(1.0)
+        first = self._put(ca.vertcat(*cols))
+        pi, ta = np.array(pi), np.array(ta)
+        # a split's cut is the end of one part and the start of the next: keep one,
+        # and no margin there (the condition holds the cut on the boundary)
+        keep = np.ones(len(ta), bool)
+        keep[1:] = ~((pi[1:] != pi[:-1]) & (ta[1:] == 0.0))
+        kept = pi[keep]
+        cuts = set(np.nonzero(kept[1:] != kept[:-1])[0].tolist())
+        return first, len(cols), labels, pi, ta, keep, cuts
+
+    def _boundary_exprs(self, k, trip, y_end):
+        sysm, prob = self.sysm, self.bvp.problem
+        y, p = sysm.y, sysm.p
+        tr = sysm.transitions[(trip.mode, trip.event)]
+        rate = ca.jtimes(sysm.events[trip.event], y, sysm.modes[trip.mode])
+        o_rate = self._put(tr.direction * ca.substitute(rate, y, y_end))
+        y_new = ca.substitute(sysm.resets[tr.reset], y, y_end)
+        guards = []
+        for rule in tr.rules:
+            if rule.guards:
+                g = ca.substitute(ca.vertcat(*rule.guards), y, y_new)
+                guards.append((rule.mode, self._put(g), g.numel()))
+            else:
+                guards.append((rule.mode, None, 0))
+        nxt = prob.triplets[k % len(prob.triplets)]
+        return o_rate, guards, nxt.mode
 
     def __call__(self, w, p) -> dict:
+        """{MarginKey: Margin} at unknowns ``w`` and parameters ``p``."""
         v = np.asarray(self.fn(w, p)).ravel()
         bvp = self.bvp
+        dur = bvp.durations(w)
+        start = float(w[bvp.offsets[0] + bvp.k_phase]) + np.concatenate([[0.0], np.cumsum(dur)[:-1]])
         out = {}
-        dur_arr = np.array([w[o + m.nvar] for o, m in zip(bvp.offsets, bvp.meshes)], float)
-        t0 = float(w[bvp.offsets[0] + bvp.k_phase])    # physical start time of every piece
-        start_arr = t0 + np.concatenate([[0.0], np.cumsum(dur_arr)[:-1]])
-        starts = dict(enumerate(start_arr))
         for rec in self.layout:
-            k, trip = rec["k"], rec["trip"]
-            t0 = starts[rec["pieces"][0]]
-            out[(k, "duration")] = Margin(k, trip.name, "duration", v[rec["T"]], t0)
+            k, trip, idx = rec["k"], rec["trip"], rec["pieces"]
+            found = [Margin(MarginKey(k, MarginKind.DURATION), trip.name, float(v[rec["T"]]),
+                            start[idx[0]])]
+            if "cut" in rec:
+                found += [Margin(MarginKey(k, MarginKind.CUT, part), trip.name,
+                                 float(v[rec["cut"] + j]), start[idx[j]])
+                          for j, part in enumerate("ab")]
             if "inside" in rec:
-                o, ncols, labels = rec["inside"]
-                nl = len(labels)
-                vals = v[o: o + ncols * nl].reshape(ncols, nl)
-                pi, ta, keep, cuts = rec["taus"]
-                ts = (start_arr[pi] + ta * dur_arr[pi])[keep]
-                vals = vals[keep]
-                for j, label in enumerate(labels):
-                    best = None
-                    c = vals[:, j]
-                    mins = np.nonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:]))[0] + 1
-                    for q in mins:
-                        if q in cuts:
-                            continue
-                        vq, tq = _parabola_min(ts[q - 1: q + 2], c[q - 1: q + 2])
-                        if best is None or vq < best[0]:
-                            best = (vq, tq)
-                    if best is not None:
-                        out[(k, label)] = Margin(k, trip.name, label, float(best[0]), float(best[1]))
-            if "transversal" in rec:
-                t1 = start_arr[rec["pieces"][-1]] + dur_arr[rec["pieces"][-1]]
-                out[(k, f"transversal {trip.event}")] = Margin(
-                    k, trip.name, f"transversal {trip.event}", v[rec["transversal"]], t1)
-                target, guards, tr = rec["guards"]
-                m = guard_margin([(mode, v[o: o + ng].min() if o is not None else np.inf)
-                                  for mode, o, ng in guards], target)
-                label = f"guard: {trip.mode} -> {target}"
-                out[(k, label)] = Margin(k, trip.name, label, float(m), t1)
+                found += self._inside_margins(rec, v, start, dur)
+            if "boundary" in rec:
+                o_rate, guards, target = rec["boundary"]
+                lowest = [(mode, v[o: o + ng].min() if o is not None else np.inf)
+                          for mode, o, ng in guards]
+                t1 = start[idx[-1]] + dur[idx[-1]]
+                found += _boundary(k, trip.name, trip.mode, trip.event, v[o_rate], lowest,
+                                   target, t1)
+            out.update((m.key, m) for m in found)
         return out
+
+    def _inside_margins(self, rec, v, start, dur) -> list:
+        o, ncols, labels, pi, ta, keep, cuts = rec["inside"]
+        vals = v[o: o + ncols * len(labels)].reshape(ncols, len(labels))[keep]
+        ts = (start[pi] + ta * dur[pi])[keep]
+
+        def refine(j, q):
+            return _parabola_min(ts[q - 1: q + 2], vals[q - 1: q + 2, j])
+        return _inside(rec["k"], rec["trip"].name, labels, ts, vals, refine, exclude=cuts)
+
+
+def _pieces_of(problem) -> dict:
+    """Signature segment (1-based) -> indices of its BVP pieces (two where split)."""
+    out = {}
+    for i, seg in enumerate(problem.piece_segments):
+        out.setdefault(seg + 1, []).append(i)
+    return out
 
 
 def _parabola_min(ts, vs):
     """Minimum of the parabola through three points (the middle one lowest)."""
     (t0, t1, t2), (v0, v1, v2) = ts, vs
     if not t0 < t1 < t2:                  # a segment of zero length
-        return v1, t1
+        return float(v1), float(t1)
     d1, d2 = (v1 - v0) / (t1 - t0), (v2 - v1) / (t2 - t1)
     a = (d2 - d1) / (t2 - t0)
     if not a > 0:
-        return v1, t1
+        return float(v1), float(t1)
     tm = min(max(0.5 * (t0 + t1) - d1 / (2 * a), t0), t2)
-    return v0 + d1 * (tm - t0) + a * (tm - t0) * (tm - t1), tm
+    return float(v0 + d1 * (tm - t0) + a * (tm - t0) * (tm - t1)), float(tm)

@@ -26,7 +26,7 @@ from ..errors import ParameterError, SignatureError, SolverError
 from .model import HybridSystem
 from .orbit import Orbit, Segment, anchor
 from .signature import check_signature
-from .solvers import solve_square
+from .solvers import solve_square, square_nlpsol
 
 
 class SignatureProblem:
@@ -43,14 +43,16 @@ class SignatureProblem:
             if not 0 <= k < len(self.triplets):
                 raise SignatureError(f"split segment {k + 1} is outside the signature "
                                      f"{self.signature}")
-        # pieces: (triplet, label, ends_on_split)
-        self.pieces = []
+        # pieces: (triplet, label, ends_on_split); piece_segments: their 0-based segment
+        self.pieces, self.piece_segments = [], []
         for k, trip in enumerate(self.triplets):
             if k in self.splits:
                 self.pieces.append((trip, f"seg{k + 1}a", True))
                 self.pieces.append((trip, f"seg{k + 1}b", False))
+                self.piece_segments += [k, k]
             else:
                 self.pieces.append((trip, f"seg{k + 1}", False))
+                self.piece_segments.append(k)
         wraps = [t.name for t in self.triplets if system.wrap and (t.event, t.reset) == system.wrap]
         if len(wraps) > 1:
             raise SignatureError(f"signature {self.signature} wraps the period {len(wraps)} times "
@@ -163,6 +165,22 @@ class DiscreteBVP:
         return sum(m.integral(*self.segment_unknowns(self.w_sym, i), self.p_sym, q)
                    for i, m in enumerate(self.meshes))
 
+    def output_expr(self, name: str):
+        """A named output (``HybridSystem.output``) as an expression in (w_sym, p_sym):
+        the mean over the period, or the max/min over the collocation nodes."""
+        out = self.system.outputs.get(name)
+        if out is None:
+            raise SignatureError(f"system {self.system.name} has no output {name!r} "
+                                 f"(outputs: {', '.join(self.system.outputs) or 'none'})")
+        if out.reduce == "mean":
+            return self.integral_expr(name) / self.period
+        f = ca.Function(f"o_{name}", [self.system.y, self.p_sym], [out.expr])
+        vals = [f(Z[:, r], self.p_sym) for i, m in enumerate(self.meshes)
+                for _, Z in m.intervals(self.segment_unknowns(self.w_sym, i)[0])
+                for r in range(m.d + 1)]
+        vals = ca.vertcat(*vals)
+        return ca.mmax(vals) if out.reduce == "max" else ca.mmin(vals)
+
     # ---- layout
     def segment_unknowns(self, w, i: int):
         o = self.offsets[i]
@@ -187,6 +205,17 @@ class DiscreteBVP:
         return next(b.name for b in self.equations if b.start <= index < b.stop)
 
     # ---- initial guesses
+    def pack(self, pieces) -> np.ndarray:
+        """Unknowns from one ``(states(tau) for tau in [0, 1], duration)`` per BVP piece:
+        the one way an orbit, a restart or a split guess becomes a vector."""
+        if len(pieces) != len(self.meshes):
+            raise SignatureError(f"a guess needs {len(self.meshes)} pieces, got {len(pieces)}")
+        w = np.zeros(self.nw)
+        for (states, T), m, o in zip(pieces, self.meshes, self.offsets):
+            w[o: o + m.nvar] = m.pack(states)
+            w[o + m.nvar] = T
+        return w
+
     def guess_from_orbit(self, orbit: Orbit, split_times: dict | None = None) -> np.ndarray:
         """Unknowns sampled from an orbit of the same signature (any method).
 
@@ -199,12 +228,8 @@ class DiscreteBVP:
                 pieces += [(t0, ts), (ts, t1)]
             else:
                 pieces.append((t0, t1))
-        w = np.zeros(self.nw)
-        for i, (m, (t0, t1)) in enumerate(zip(self.meshes, pieces)):
-            o = self.offsets[i]
-            w[o: o + m.nvar] = m.pack(lambda tau: orbit.state_at(t0 + tau * (t1 - t0)))
-            w[o + m.nvar] = t1 - t0
-        return w
+        return self.pack([(lambda tau, a=a, b=b: orbit.state_at(a + tau * (b - a)), b - a)
+                          for a, b in pieces])
 
     def durations(self, w: np.ndarray) -> np.ndarray:
         return np.array([w[o + m.nvar] for o, m in zip(self.offsets, self.meshes)])
@@ -261,10 +286,7 @@ class DiscreteBVP:
 
 
 def _ipopt(w, p, F):
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": 100,
-            "ipopt.hessian_approximation": "limited-memory", "expand": True}
-    return ca.nlpsol("bvp", "ipopt", {"x": w, "p": p, "f": 0, "g": F}, opts)
+    return square_nlpsol("bvp", w, p, F, max_iter=100)
 
 
 @dataclass

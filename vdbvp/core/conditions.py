@@ -70,6 +70,9 @@ class View:
     def mean(self, quadrature: str | None = None):
         return self.integral(quadrature) / self.bvp.period
 
+    def output(self, name: str):
+        return self.bvp.output_expr(name)
+
     def p(self, name: str):
         return self.params[name]
 
@@ -90,13 +93,39 @@ class View:
 
 @dataclass(frozen=True)
 class Condition:
-    """``build(view)`` returns the condition's equations (a CasADi column)."""
+    """``build(view)`` returns the condition's equations (a CasADi column).
+
+    ``segment`` (1-based), ``event`` and ``at`` say where a sliding condition
+    acts, so that the runner never parses them out of the name.
+    """
 
     name: str
     kind: str
     build: Callable = field(repr=False)
     splits: tuple = ()          # 0-based segments this condition needs cut in two
     description: str = ""
+    segment: int | None = None
+    event: str | None = None
+    at: str | None = None
+    output: str | None = None
+
+    def held_margins(self, problem) -> set:
+        """The admissibility margins this condition holds at zero (not to be watched):
+        a crossing or switching condition at a segment boundary holds its guard."""
+        from .admissibility import MarginKey, MarginKind
+        if self.kind not in ("crossing_sliding", "switching_sliding"):
+            return set()
+        trips = problem.triplets
+        k = self.segment if self.at == "end" else (self.segment - 2) % len(trips) + 1
+        nxt = trips[k % len(trips)]
+        return {MarginKey(k, MarginKind.GUARD, f"{trips[k - 1].mode} -> {nxt.mode}")}
+
+    def moved_to(self, segment: int) -> "Condition":
+        """The same condition on another segment (after a signature switch)."""
+        make = {"crossing_sliding": crossing_sliding, "switching_sliding": switching_sliding}
+        if self.kind not in make:
+            raise SignatureError(f"{self.kind} conditions do not move between segments")
+        return make[self.kind](segment, self.event, self.at)
 
 
 def crossing_sliding(segment: int, event: str, at: str = "start") -> Condition:
@@ -112,7 +141,7 @@ def crossing_sliding(segment: int, event: str, at: str = "start") -> Condition:
         y = v.start(segment) if at == "start" else v.end(segment)
         return v.event(event, y)
     return Condition(f"crossing_sliding({event} at {at} of segment {segment})", "crossing_sliding",
-                     build, (), f"{event} = 0 at the {at} of segment {segment}")
+                     build, (), f"{event} = 0 at the {at} of segment {segment}", segment, event, at)
 
 
 def _interior_tangency(kind: str, segment: int, event: str, what: str) -> Condition:
@@ -122,7 +151,7 @@ def _interior_tangency(kind: str, segment: int, event: str, what: str) -> Condit
         return ca.vertcat(v.event(event, y), v.event_rate(event, v.mode(segment), y))
     return Condition(f"{kind}({event} inside segment {segment})", kind, build, (segment - 1,),
                      f"{event} = 0 and d{event}/dt = 0 at an interior point of {what} "
-                     f"segment {segment}")
+                     f"segment {segment}", segment, event, "inside")
 
 
 def adding_sliding(segment: int, event: str) -> Condition:
@@ -148,15 +177,15 @@ def switching_sliding(segment: int, event: str, at: str = "start") -> Condition:
     """
     c = crossing_sliding(segment, event, at)
     return Condition(c.name.replace("crossing", "switching"), "switching_sliding", c.build, (),
-                     c.description + " (entering the stick region)")
+                     c.description + " (entering the stick region)", segment, event, at)
 
 
-def zero_drift(quadrature: str | None = None, value: float = 0.0) -> Condition:
-    """Mean of a quadrature's integrand over the period = ``value`` (v̄ = 0 for the VDS)."""
+def zero_drift(output: str, value: float = 0.0) -> Condition:
+    """A named mean output = ``value`` (the drift v̄ = 0 for the VDS, eq. 19)."""
     def build(v: View):
-        return v.mean(quadrature) - value
-    return Condition("zero_drift", "zero_drift", build, (),
-                     f"mean of {quadrature or 'the first quadrature'} = {value:g}")
+        return v.output(output) - value
+    return Condition(f"zero_drift({output} = {value:g})", "zero_drift", build, (),
+                     f"{output} = {value:g}", output=output)
 
 
 def user(name: str, fn: Callable, splits: tuple = ()) -> Condition:

@@ -3,7 +3,8 @@
 u = (BVP unknowns w, free parameters). Fixed parameters are constants of the
 manifold. Admissibility margins are monitors: where one crosses zero the fixed
 signature stops being the true orbit, and the branch ends there (labelled
-with the kind of bifurcation the margin stands for).
+with the kind of bifurcation the margin stands for). The guarded, one-call
+route from a parameter point to a curve is :mod:`vdbvp.core.curves`.
 """
 
 from __future__ import annotations
@@ -13,46 +14,73 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .admissibility import NodeMargins
-from .atlas import Atlas, AtlasOptions, Branch, Chart, Manifold, Monitor
+from ..errors import ParameterError
+from .admissibility import MarginKey, NodeMargins, point_kind
+from .atlas import Atlas, AtlasOptions, Manifold, Monitor
 from .bvp import BVPSolution, SignatureProblem, discretize
 from .collocation import Collocation
 from .conditions import Condition, View
-from ..errors import ParameterError
 from .model import Periodic
-
-
-def margin_kind(condition: str) -> str:
-    """Which sliding bifurcation a margin's zero is (for labels)."""
-    if condition.startswith("guard"):
-        return "crossing_sliding"
-    if condition == "duration":
-        return "segment_vanishes"
-    if condition.startswith("transversal"):
-        return "tangency"
-    return "adding_sliding"
-
-
-LABELS = {"crossing_sliding": "CS", "adding_sliding": "AS", "segment_vanishes": "SV",
-          "tangency": "TG"}
+from .results import Branch, Point, PointKind
 
 
 @dataclass
 class Continuation:
-    """A signature BVP with conditions, ready to continue in ``free`` parameters."""
+    """A signature BVP with conditions, ready to continue in ``free`` parameters.
+
+    ``corrector`` and ``locator`` are strategy objects (or corrector names);
+    None takes the defaults (IPOPT, Illinois regula falsi).
+    """
 
     problem: SignatureProblem
     free: list
     fixed: dict
     conditions: list
-    settings: Collocation
-    options: AtlasOptions
-    boxes: dict
+    settings: Collocation = Collocation()
+    options: AtlasOptions = AtlasOptions()
+    boxes: dict | None = None
     meshes: list | None = None
     stop_on_inadmissible: bool = True
+    corrector: object = None
+    locator: object = None
 
     def __post_init__(self):
         sysm = self.problem.system
+        self._check_parameters(sysm)
+        splits = set(self.problem.splits).union(*[set(c.splits) for c in self.conditions])
+        if splits != set(self.problem.splits):
+            self.problem = SignatureProblem(sysm, self.problem.signature, sorted(splits))
+        self.bvp = bvp = discretize(self.problem, self.settings, self.meshes)
+        view = View(bvp)
+        extra = [ca.vertcat(c.build(view)) for c in self.conditions]
+        n_extra = sum(e.numel() for e in extra)
+        if bvp.nw + len(self.free) != bvp.F_expr.numel() + n_extra + 1:
+            raise ParameterError(
+                f"{len(self.conditions)} condition(s) with {n_extra} equation(s) need "
+                f"{n_extra + 1} free parameter(s), got {len(self.free)} "
+                f"({', '.join(self.free) or 'none'})")
+        self.p_sym_free = ca.SX.sym("pfree", len(self.free))
+        p_full = ca.vertcat(*[self.p_sym_free[self.free.index(n)] if n in self.free
+                              else float(self.fixed[n]) for n in sysm.parameter_names])
+        self._p_full_fn = ca.Function("pfull", [self.p_sym_free], [p_full])
+        self.u_sym = ca.vertcat(bvp.w_sym, self.p_sym_free)
+        G = ca.Function("G", [bvp.w_sym, bvp.p_sym], [ca.vertcat(bvp.F_expr, *extra)])
+        rows = [c.name for c, e in zip(self.conditions, extra) for _ in range(e.numel())]
+        neq = bvp.F_expr.numel()
+
+        def describe(k):
+            return bvp.equation_name(k) if k < neq else rows[k - neq]
+        coords = {name: bvp.nw + j for j, name in enumerate(self.free)}
+        periodic = {v.name: v.domain.period for v in sysm.parameters
+                    if isinstance(v.domain, Periodic) and v.name in self.free}
+        self.manifold = Manifold(self.u_sym, G(bvp.w_sym, p_full), coords, dict(self.boxes or {}),
+                                 periodic, [], describe, self._weights())
+        self.atlas = Atlas(self.manifold, self.options, self.corrector, self.locator)
+        self._node_margins = NodeMargins(bvp)
+        self._cache = {}
+        self._outputs = {}
+
+    def _check_parameters(self, sysm) -> None:
         names = sysm.parameter_names
         for k in list(self.free) + list(self.fixed):
             if k not in names:
@@ -60,59 +88,22 @@ class Continuation:
         missing = [k for k in names if k not in self.free and k not in self.fixed]
         if missing:
             raise ParameterError(f"parameter {missing[0]!r} is neither free nor fixed")
-        splits = set(self.problem.splits)
-        for c in self.conditions:
-            splits |= set(c.splits)
-        if splits != set(self.problem.splits):
-            self.problem = SignatureProblem(sysm, self.problem.signature, sorted(splits))
-        self.bvp = bvp = discretize(self.problem, self.settings, self.meshes)
-        view = View(bvp)
-        extra = [ca.vertcat(c.build(view)) for c in self.conditions]
-        nfree = len(self.free)
-        expected = bvp.F_expr.numel() + sum(e.numel() for e in extra) + 1
-        if bvp.nw + nfree != expected:
-            raise ParameterError(
-                f"{len(self.conditions)} condition(s) with {sum(e.numel() for e in extra)} "
-                f"equation(s) need {expected - bvp.nw} free parameter(s), got {nfree} "
-                f"({', '.join(self.free) or 'none'})")
-        self.p_sym_free = ca.SX.sym("pfree", nfree)
-        p_full = []
-        for name in names:
-            if name in self.free:
-                p_full.append(self.p_sym_free[self.free.index(name)])
-            else:
-                p_full.append(float(self.fixed[name]))
-        G = ca.Function("G", [bvp.w_sym, bvp.p_sym], [ca.vertcat(bvp.F_expr, *extra)])
-        u = ca.vertcat(bvp.w_sym, self.p_sym_free)
-        F = G(bvp.w_sym, ca.vertcat(*p_full))
-        self.names_eq = [b.name for b in bvp.equations]
-        neq_bvp = bvp.F_expr.numel()
-        cond_rows = []
-        for c, e in zip(self.conditions, extra):
-            cond_rows += [c.name] * e.numel()
 
-        def describe(k):
-            return bvp.equation_name(k) if k < neq_bvp else cond_rows[k - neq_bvp]
-        coords = {name: bvp.nw + j for j, name in enumerate(self.free)}
-        periodic = {n: v.domain.period for v in sysm.parameters for n in [v.name]
-                    if isinstance(v.domain, Periodic) and n in self.free}
-        self._cache = {}
-        self._node_margins = NodeMargins(bvp)
-        monitors = []
-        self.manifold = Manifold(u, F, coords, dict(self.boxes), periodic, monitors, describe)
-        self.atlas = Atlas(self.manifold, self.options)
-        self._p_full_fn = ca.Function("pfull", [self.p_sym_free], [ca.vertcat(*p_full)])
-        if sysm.quadratures:
-            mean = ca.Function("mean", [bvp.w_sym, bvp.p_sym], [bvp.integral_expr() / bvp.period])
-            self._mean = ca.Function("mean_u", [u], [mean(bvp.w_sym, ca.vertcat(*p_full))])
-
-    def mean_of(self, u: np.ndarray) -> float:
-        """Mean of the first quadrature's integrand (the mean velocity for the VDS)."""
-        return float(self._mean(u))
+    def _weights(self) -> np.ndarray:
+        """Arclength weights: each segment's mesh values by 1/(nodes of the segment), so a
+        segment counts as the mean square of its states; durations and parameters by 1."""
+        bvp = self.bvp
+        w = np.ones(bvp.nw + len(self.free))
+        for o, m in zip(bvp.offsets, bvp.meshes):
+            w[o: o + m.nvar] = 1.0 / (m.ntst * (m.d + 1))
+        return w
 
     # ---- u <-> solutions
     def params_of(self, u: np.ndarray) -> np.ndarray:
         return np.asarray(self._p_full_fn(u[self.bvp.nw:])).ravel()
+
+    def param_dict(self, u: np.ndarray) -> dict:
+        return dict(zip(self.problem.system.parameter_names, map(float, self.params_of(u))))
 
     def solution(self, u: np.ndarray) -> BVPSolution:
         return BVPSolution(self.bvp, u[: self.bvp.nw].copy(), self.params_of(u))
@@ -121,33 +112,53 @@ class Continuation:
         return np.concatenate([w, [params[k] for k in self.free]])
 
     def margins(self, u: np.ndarray) -> dict:
-        """Admissibility margins keyed by (segment, condition), from collocation nodes."""
+        """Admissibility margins {MarginKey: Margin}, from collocation nodes."""
         key = u.tobytes()
         if key not in self._cache:
             self._cache = {key: self._node_margins(u[: self.bvp.nw], self.params_of(u))}
         return self._cache[key]
 
-    def watch_margins(self, u0: np.ndarray, held_tol: float = 1e-6, grace: int = 0) -> None:
+    def output(self, name: str, u: np.ndarray) -> float:
+        """A named output of the system at u (mean over the period, max or min)."""
+        if name not in self._outputs:
+            expr = self.bvp.output_expr(name)
+            f = ca.Function(f"out_{name}", [self.bvp.w_sym, self.bvp.p_sym], [expr])
+            p_full = self._p_full_fn(self.p_sym_free)
+            self._outputs[name] = ca.Function(f"out_u_{name}", [self.u_sym],
+                                              [f(self.bvp.w_sym, p_full)])
+        return float(self._outputs[name](u))
+
+    # ---- monitors
+    def mode_of(self, segment: int) -> str:
+        return self.problem.triplets[segment - 1].mode
+
+    def watch_margins(self, u0: np.ndarray, held_tol: float = 1e-6, grace: int = 0,
+                      exclude=()) -> None:
         """Monitor every admissibility margin present at ``u0`` (terminal if configured).
 
-        Margins already zero at ``u0`` are the ones the conditions hold at zero
-        (the bifurcation being continued): they are not watched.
+        A margin already zero at ``u0`` is watched only with ``grace`` > 0 (from
+        that step on); without grace it is taken to be the one the conditions
+        hold at zero. ``exclude``: margin keys not to watch (held by a condition).
         """
         for key, m in self.margins(u0).items():
-            if not np.isfinite(m.value) or (abs(m.value) < held_tol and not grace):
+            zero = abs(m.value) < held_tol
+            if not np.isfinite(m.value) or key in exclude or (zero and not grace):
                 continue
-            kind = margin_kind(key[1])
             self.manifold.monitors.append(Monitor(
-                f"seg{key[0]} {m.triplet}: {key[1]}",
-                lambda u, key=key: self.margins(u).get(key, _NAN).value,
-                LABELS[kind], terminal=self.stop_on_inadmissible,
-                grace=grace if abs(m.value) < held_tol else 0))
+                f"{key} ({m.triplet})", lambda u, key=key: self._margin_value(u, key),
+                point_kind(self.problem.system, key, self.mode_of(key.segment)),
+                terminal=self.stop_on_inadmissible, grace=grace if zero else 0, source=key))
 
-    def watch(self, name: str, fn, label: str, value: float = 0.0, terminal: bool = False):
-        self.manifold.monitors.append(Monitor(name, fn, label, terminal, value))
+    def _margin_value(self, u, key: MarginKey) -> float:
+        m = self.margins(u).get(key)
+        return float("nan") if m is None else m.value
+
+    def watch(self, name: str, fn, kind: PointKind, value: float = 0.0,
+              terminal: bool = False, source=None) -> None:
+        self.manifold.monitors.append(Monitor(name, fn, kind, terminal, value, source=source))
 
     # ---- running
-    def start(self, w: np.ndarray, params: dict, direction: dict) -> Chart:
+    def start(self, w: np.ndarray, params: dict, direction: dict) -> Point:
         u0 = self.u_of(w, params)
         d = np.zeros_like(u0)
         for k, s in direction.items():
@@ -156,12 +167,5 @@ class Continuation:
             raise ParameterError("the start direction must move a free parameter")
         return self.atlas.initial(u0, d / np.linalg.norm(d))
 
-    def run(self, start: Chart, progress=None) -> Branch:
+    def run(self, start: Point, progress=None) -> Branch:
         return self.atlas.run(start, progress=progress)
-
-
-class _Nan:
-    value = float("nan")
-
-
-_NAN = _Nan()

@@ -111,6 +111,19 @@ class Triplet:
     reset: str
 
 
+@dataclass(frozen=True)
+class Output:
+    """A named scalar of an orbit: the mean over the period of ``expr`` (a
+    quadrature of the same name carries it), or its max/min over the orbit."""
+
+    name: str
+    expr: ca.SX
+    reduce: str = "mean"
+    description: str = ""
+
+    REDUCTIONS = ("mean", "max", "min")
+
+
 @dataclass
 class HybridSystem:
     """A piecewise-smooth system; see the module docstring for the contract."""
@@ -120,6 +133,7 @@ class HybridSystem:
     parameters: list = field(default_factory=list)
     modes: dict = field(default_factory=dict)
     inside: dict = field(default_factory=dict)  # mode -> {label: expr >= 0}
+    sliding: set = field(default_factory=set)   # modes that slide on a switching surface
     events: dict = field(default_factory=dict)
     resets: dict = field(default_factory=dict)
     transitions: dict = field(default_factory=dict)  # (mode, event) -> Transition
@@ -127,6 +141,7 @@ class HybridSystem:
     triplets: dict = field(default_factory=dict)
     quadratures: dict = field(default_factory=dict)
     orbit_types: dict = field(default_factory=dict)  # name -> cyclic mode tuple
+    outputs: dict = field(default_factory=dict)      # name -> Output
     wrap: tuple | None = None  # (event name, reset name) of the period wrap
     _numeric: object = field(default=None, repr=False)
 
@@ -145,15 +160,20 @@ class HybridSystem:
         self._numeric = None
         return sym
 
-    def mode(self, name: str, rhs: Sequence, inside: dict | None = None) -> None:
+    def mode(self, name: str, rhs: Sequence, inside: dict | None = None,
+             sliding: bool = False) -> None:
         """A vector field. ``inside`` maps a label to an expression that is >= 0
-        wherever the mode is the true (Filippov) motion; it drives admissibility."""
+        wherever the mode is the true (Filippov) motion; it drives admissibility.
+        ``sliding``: the mode is the Filippov sliding motion on a switching
+        surface (a stick); an interior tangency of its boundary is adding-sliding,
+        one of a non-sliding mode grazing-sliding."""
         rhs = ca.vertcat(*rhs) if isinstance(rhs, (list, tuple)) else ca.SX(rhs)
         if rhs.numel() != len(self.states):
             raise ModelError(f"{self.name}: mode {name!r} has {rhs.numel()} equations "
                              f"for {len(self.states)} states")
         self.modes[name] = rhs
         self.inside[name] = {k: ca.SX(v) for k, v in (inside or {}).items()}
+        (self.sliding.add if sliding else self.sliding.discard)(name)
         self._numeric = None
 
     def event(self, name: str, expr) -> None:
@@ -209,6 +229,18 @@ class HybridSystem:
         """An integral carried along orbits, e.g. the displacement x = ∫ v dt."""
         self.quadratures[name] = ca.SX(integrand)
         self._numeric = None
+
+    def output(self, name: str, expr, reduce: str = "mean", description: str = "") -> None:
+        """A named scalar users read (a CSV column, a run.json key, an objective):
+        ``mean`` of ``expr`` over the period, or its ``max``/``min`` over the orbit."""
+        if reduce not in Output.REDUCTIONS:
+            raise ModelError(f"{self.name}: output {name!r}: reduce must be one of "
+                             f"{', '.join(Output.REDUCTIONS)}, not {reduce!r}")
+        if name in self.outputs or name in self.parameter_names:
+            raise ModelError(f"{self.name}: the name {name!r} is declared twice")
+        self.outputs[name] = Output(name, ca.SX(expr), reduce, description)
+        if reduce == "mean":
+            self.quadrature(name, expr)
 
     def orbit_type(self, name: str, cyclic_modes: Iterable[str]) -> None:
         self.orbit_types[name] = tuple(cyclic_modes)

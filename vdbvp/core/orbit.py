@@ -92,10 +92,20 @@ class Orbit:
         total = sum(s.dense(s.t_end)[k] - s.dense(s.t_start)[k] for s in self.segments)
         return float(total / self.period)
 
+    def output(self, name: str) -> float:
+        """A named output of the system (see ``HybridSystem.output``) on this orbit."""
+        out = self.system.outputs.get(name)
+        if out is None:
+            known = ", ".join(self.system.outputs) or "none"
+            raise ValueError(f"system {self.system.name} has no output {name!r} (outputs: {known})")
+        if out.reduce == "mean":
+            return self.mean(name)
+        return _extreme(self, out.expr, 1.0 if out.reduce == "max" else -1.0)
+
     @property
-    def mean_velocity(self) -> float:
-        """Eq. 19 for the VDS: the mean of the first quadrature's integrand."""
-        return self.mean()
+    def outputs(self) -> dict:
+        """Every named output: {name: value}."""
+        return {name: self.output(name) for name in self.system.outputs}
 
     def sample(self, n: int = 400) -> tuple[np.ndarray, np.ndarray, list]:
         """Times, states (rows) and mode names over one period, segment by segment."""
@@ -137,10 +147,11 @@ class Orbit:
         return out
 
     def as_dict(self) -> dict:
-        return {"parameters": dict(self.params), "signature": self.signature,
-                "orbit_type": self.orbit_type,
+        outputs = self.outputs
+        return {"system": self.system.name, "parameters": dict(self.params),
+                "signature": self.signature, "orbit_type": self.orbit_type,
                 "segments": [s.as_dict() for s in self.segments],
-                "mean_velocity": self.mean_velocity, "method": self.method}
+                **outputs, "outputs": outputs, "method": self.method}
 
 
 def _shifted(seg: Segment, shift: float, k: int, t0: float, t1: float, triplet, event, reset):
@@ -185,3 +196,28 @@ def anchor(system: HybridSystem, segs: list, period: float, k: int) -> list:
     out = after + before
     out[0].t_start, out[-1].t_end = 0.0, period
     return out
+
+
+def _extreme(orbit: Orbit, expr, sign: float, samples: int = 48) -> float:
+    """max (sign +1) or min (sign -1) of expr(y, p) over the orbit: Chebyshev samples of
+    each segment, the best refined by a bounded scalar search."""
+    import casadi as ca
+    from scipy.optimize import minimize_scalar
+    sysm = orbit.system
+    f = ca.Function("out", [sysm.y, sysm.p], [expr])
+    p = sysm.parameter_vector(orbit.params)
+    n = len(sysm.states)
+    best = -np.inf
+    x = 0.5 * (1 - np.cos(np.linspace(0, np.pi, samples)))
+    for seg in orbit.segments:
+        def g(t, seg=seg):
+            return sign * float(f(seg.states(t)[:n], p))
+        ts = seg.t_start + x * seg.duration
+        vals = [g(t) for t in ts]
+        q = int(np.argmax(vals))
+        best = max(best, vals[q])
+        if 0 < q < samples - 1:
+            r = minimize_scalar(lambda t: -g(t), bounds=(ts[q - 1], ts[q + 1]), method="bounded",
+                                options={"xatol": 1e-12})
+            best = max(best, -float(r.fun))
+    return sign * best

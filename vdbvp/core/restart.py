@@ -68,17 +68,14 @@ def restart_signature(sol, signature: list, drop_tol: float = 1e-6, settings=Non
     problem = SignatureProblem(sysm, signature)
     bvp = discretize(problem, settings or sol.bvp.settings)
     n, k = len(sysm.states), bvp.k_phase
-    w = np.zeros(bvp.nw)
-    shift = 0.0
-    for i, (m, s) in enumerate(zip(bvp.meshes, kept)):
+    pieces, shift = [], 0.0
+    for i, s in enumerate(kept):
         if i and s.t_start < kept[i - 1].t_start:
             shift = bvp.period                       # rotated past the end: next period
-        o = bvp.offsets[i]
 
         def state(tau, s=s, shift=shift):
             y = np.array(s.states(s.t_start + tau * s.duration)[:n])
             y[k] += shift
             return y
-        w[o: o + m.nvar] = m.pack(state)
-        w[o + m.nvar] = s.duration
-    return bvp.solve(sol.params, w)
+        pieces.append((state, s.duration))
+    return bvp.solve(sol.params, bvp.pack(pieces))

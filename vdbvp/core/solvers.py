@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import enum
 
+import casadi as ca
 import numpy as np
 from scipy.sparse.linalg import spsolve
 
@@ -26,6 +27,28 @@ class Result(enum.Enum):
     @property
     def message(self) -> str:
         return self.value
+
+
+def square_nlpsol(name: str, x, p, g, max_iter: int = 100) -> ca.Function:
+    """IPOPT for the square system g(x, p) = 0 (f = 0): the one set of options.
+
+    A limited-memory Hessian: the Hessian plays no role in a square solve, and
+    building the exact one costs as much as the rest of the NLP.
+    """
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-11, "ipopt.max_iter": max_iter,
+            "ipopt.hessian_approximation": "limited-memory", "expand": True}
+    return ca.nlpsol(name, "ipopt", {"x": x, "p": p, "f": 0, "g": g}, opts)
+
+
+def check_interrupt(stats: dict) -> None:
+    """Re-raise a Ctrl-C that CasADi's IPOPT caught (it returns NonIpopt_Exception_Thrown).
+
+    With SX functions nothing else raises inside the solve, so this status is
+    the user's interrupt; retrying the step would swallow it.
+    """
+    if stats.get("return_status") in ("NonIpopt_Exception_Thrown", "User_Requested_Stop"):
+        raise KeyboardInterrupt
 
 
 def polish(w, p, F, J, steps: int = 2):
@@ -56,6 +79,7 @@ def solve_square(solver, F, w0, p, residual_tol: float, equation_name, what: str
     """
     sol = solver(x0=w0, p=p, lbg=0, ubg=0)
     st = solver.stats()
+    check_interrupt(st)
     w = np.asarray(sol["x"]).ravel()
     if J is not None and st.get("success", False):
         w = polish(w, p, F, J)

@@ -35,7 +35,7 @@ def make_friction_oscillator() -> HybridSystem:
     mu = s.parameter("mu", Interval(0, math.inf, open_lo=True), "Coulomb friction force (> 0)")
 
     F = -k * x + A * cos(t)                               # force besides friction
-    s.mode("stick", [0, 0, 1], inside={"F<=mu": mu - F, "F>=-mu": F + mu})
+    s.mode("stick", [0, 0, 1], inside={"F<=mu": mu - F, "F>=-mu": F + mu}, sliding=True)
     s.mode("slip_pos", [v, F - c * v - mu, 1], inside={"v>0": v})
     s.mode("slip_neg", [v, F - c * v + mu, 1], inside={"v<0": -v})
 
@@ -65,6 +65,8 @@ def make_friction_oscillator() -> HybridSystem:
 
     s.quadrature("W_friction", mu * fabs(v))              # energy dissipated by friction
     s.quadrature("W_forcing", A * cos(t) * v)             # work done by the forcing
+    s.output("amplitude", fabs(x), "max", "largest |x| over the period")
+    s.output("friction_power", mu * fabs(v), "mean", "mean power dissipated by friction")
 
     for name, modes in [("rest", ["stick"]), ("non_stop", ["slip_pos", "slip_neg"]),
                         ("two_stops", ["stick", "slip_pos", "stick", "slip_neg"]),

@@ -29,7 +29,8 @@ def make_vds() -> HybridSystem:
     friction = eps * (1 + alpha * sin(t + phi))          # eps * f_n
     h_f, h_b = sin(t) - friction, sin(t) + friction
     s.mode("stick", [0, 1],                               # eq. 14
-           inside={"h_f<=0 (no forward slip)": -h_f, "h_b>=0 (no backward slip)": h_b})
+           inside={"h_f<=0 (no forward slip)": -h_f, "h_b>=0 (no backward slip)": h_b},
+           sliding=True)
     s.mode("forward", [sin(t) - friction, 1], inside={"v>0": v})    # eq. 15
     s.mode("backward", [sin(t) + friction, 1], inside={"v<0": -v})  # eq. 16
 
@@ -57,7 +58,8 @@ def make_vds() -> HybridSystem:
             ("I7", "backward", "h_2pi", "g_2pi")]:
         s.triplet(name, mode, event, reset)
 
-    s.quadrature("x", v)                                  # displacement; mean gives eq. 19
+    s.quadrature("x", v)                                  # displacement
+    s.output("mean_velocity", v, "mean", "eq. 19: the mean of v over a period (drift)")
 
     for name, modes in [("E1", ["stick", "forward"]), ("E2", ["stick", "backward"]),
                         ("E3", ["stick", "forward", "stick", "backward"]),
