@@ -337,7 +337,7 @@ class BVPSolution:
         if anchored:
             segs = anchor(sysm, segs, bvp.period, k)
         return Orbit(sysm, self.params, segs, bvp.period, "collocation",
-                     {"formulation": bvp.problem.formulation, **self.stats})
+                     {"formulation": bvp.problem.formulation, **self.stats}, solution=self)
 
 
 class _Joined:

@@ -47,7 +47,8 @@ class Orbit:
     """A periodic orbit over one period [0, period], anchored at the section.
 
     ``segments`` are in time order and cut at t = 0 and t = period, as the
-    paper anchors its signatures.
+    paper anchors its signatures. ``solution`` is the BVPSolution a collocation
+    orbit came from (its discrete sensitivities give the Floquet multipliers).
     """
 
     system: HybridSystem
@@ -56,6 +57,7 @@ class Orbit:
     period: float
     method: str
     info: dict = field(default_factory=dict)
+    solution: object = field(default=None, repr=False, compare=False)
 
     @property
     def signature(self) -> list:
