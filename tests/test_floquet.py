@@ -418,3 +418,43 @@ def test_collocation_multipliers_of_a_simulated_orbit_fail_loudly():
     fl = fq.floquet(_circle_orbit(0.25, "section"), method="collocation")
     assert fl.status is fq.Status.FAILED and "BVPSolution" in fl.message
     assert fl.stable is None
+
+
+def _sliding_system(slide_x):
+    """v > 0: (1, -1), v < 0: (0, 1); on v = 0 the Filippov field is (1/2, 0)."""
+    s = HybridSystem("slider")
+    x, v = s.state("x"), s.state("v")
+    s.mode("up", [1, -1])
+    s.mode("down", [0, 1])
+    s.mode("slide", [slide_x, 0])
+    s.event("h", v)
+    s.event("h_x", x - 1)
+    s.reset("id")
+    s.reset("back", [x - 1, v])
+    s.transition("up", "h", -1, "id", "slide")
+    s.transition("down", "h", +1, "id", "slide")
+    s.transition("slide", "h_x", +1, "back", "slide")
+    return s
+
+
+@pytest.mark.parametrize("slide_x, ok", [(0.5, True), (5.0, False)],
+                         ids=["Filippov field", "inconsistent field"])
+def test_an_orbit_sliding_throughout(slide_x, ok):
+    """Sliding along v = 0 from x = 0 to the reset at x = 1, never entering: a
+    perturbation dv returns to v = 0 along its side's field f in time dv / -f_v,
+    landing (f_x - slide_x) dv / -f_v ahead of the slide: 1/2 dv from both sides
+    for the Filippov field (M = [[1, 1/2], [0, 0]]: multiplier 0 besides the
+    flow's 1); -4 dv and 5 dv for slide_x = 5, so no derivative."""
+    system = _sliding_system(slide_x)
+    dense = lambda t: np.array([slide_x * t, 0.0])  # noqa: E731
+    T = 1 / slide_x
+    orbit = Orbit(system, {}, [Segment("slide", 0.0, T, "h_x", "back", dense)], T, "closed form")
+    fl = fq.floquet(orbit)
+    if ok:
+        assert fl.status is fq.Status.OK, fl.message
+        np.testing.assert_allclose(fl.multipliers, [0.0], atol=1e-15)
+        assert fl.trivial.kind is fq.TrivialKind.FLOW and fl.trivial.distance < 1e-15
+        np.testing.assert_allclose(fq.monodromy(orbit).matrix, [[1, 0.5], [0, 0]], atol=1e-15)
+    else:
+        assert fl.status is fq.Status.FAILED and "no derivative" in fl.message
+        assert fl.stable is None

@@ -423,7 +423,8 @@ def _sliding_entry(comp, p, legs, i) -> list:
     f_next the sliding field. The projection is the identity on perturbations
     in the surface; it matters at the start of the cycle and for an orbit that
     never enters the sliding mode (a rest orbit). There the two sides must agree,
-    else the period map has no derivative.
+    else the period map has no derivative. (Where the orbit does enter, any side
+    gives the same multipliers.)
     """
     leg, prev = legs[i], legs[i - 1]
     out = []
@@ -432,16 +433,17 @@ def _sliding_entry(comp, p, legs, i) -> list:
             continue
         grad = _vec(comp.grad[event](leg.y0, p))
         f_slide = _vec(comp.f[leg.mode](leg.y0, p))
-        Ss = []
+        Ss, errors = [], []
         for side in sides:
             try:
                 Ss.append(saltation_matrix(np.eye(comp.n), grad, comp.f[side](leg.y0, p),
                                            f_slide))
             except MonodromyError as err:
-                raise MonodromyError(f"{leg.label}: sliding on {event} from {side}: "
-                                     f"{err}") from None
+                errors.append(f"sliding on {event} from {side}: {err}")
         entered = any(legs[j - 1].event == event for j in range(len(legs))
                       if legs[j].mode == leg.mode)
+        if errors and not (entered and Ss):
+            raise MonodromyError(f"{leg.label}: {errors[0]}")
         spread = max(float(np.max(np.abs(S - Ss[0][0]))) for S, _ in Ss)
         if not entered and spread > PHASE_ROW_TOL:
             raise MonodromyError(f"{leg.label}: the orbit slides on {event} throughout and the "
