@@ -150,7 +150,9 @@ class Branch:
         """One branch from two runs that start at the same point in opposite directions."""
         n = len(backward.points)
         points = backward.points[::-1] + forward.points[1:]
-        specials = [replace(sp, index=n - 1 - sp.index) for sp in backward.special_points]
+        # the common start is interior now: not an end point
+        specials = [replace(sp, index=n - 1 - sp.index) for sp in backward.special_points
+                    if sp.index > 0 or sp.kind is not PointKind.EP]
         specials += [sp.shifted(n - 1) for sp in forward.special_points if sp.index > 0]
         specials.sort(key=lambda sp: sp.index)
         return Branch(points, specials, backward.stops + forward.stops,
