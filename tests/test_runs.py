@@ -558,8 +558,8 @@ def test_output_contract(runs, fig, names):
             params = f[n]["params"][()]
             rows = run.rows[n]
             assert params.shape == (len(rows), 3)
-            order = f.attrs["parameters"].split(",") if "parameters" in f.attrs \
-                else ["eps", "alpha", "phi"]
+            order = [str(x) for x in f.attrs["parameters"]]
+            assert list(f[n]["params"].attrs["columns"]) == order
             P = dict(zip(order, params.T))
             assert np.allclose(P["eps"], [r["eps"] for r in rows], rtol=0, atol=1e-13)
             d = P["phi"] - np.array([r["phi"] for r in rows])

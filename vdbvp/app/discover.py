@@ -76,15 +76,26 @@ def type_grid(system_ref, fixed: dict, plane: dict, nx: int, ny: int, workers: i
     xs = ax["min"] + (np.arange(nx) + 0.5) * (ax["max"] - ax["min"]) / nx
     ys = ay["min"] + (np.arange(ny) + 0.5) * (ay["max"] - ay["min"]) / ny
     jobs = [(system_ref, fixed, ax["name"], ay["name"], xs, y, drift) for y in ys]
-    if workers > 1:
-        from concurrent.futures import ProcessPoolExecutor
-        with ProcessPoolExecutor(min(workers, len(jobs))) as pool:
-            rows = list(pool.map(_row, jobs))
-    else:
-        rows = [_row(j) for j in jobs]
+    rows = _map(_row, jobs, workers)
     T = np.array([[t for t, _ in row] for row in rows], dtype=object)
     errors = {(i, j): e for j, row in enumerate(rows) for i, (t, e) in enumerate(row) if t == "?"}
     return TypeGrid(xs, ys, T, errors)
+
+
+def _map(fn, jobs: list, workers: int) -> list:
+    """fn over jobs in order, in worker processes; Ctrl-C stops them at once."""
+    if workers <= 1 or len(jobs) <= 1:
+        return [fn(j) for j in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+    pool = ProcessPoolExecutor(min(workers, len(jobs)))
+    try:
+        return list(pool.map(fn, jobs))
+    except KeyboardInterrupt:
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()            # a row takes seconds: do not wait for it
+        raise
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)
 
 
 @dataclass(frozen=True)

@@ -43,7 +43,9 @@ def csv_text(rows: list) -> str:
     w = csv.DictWriter(buf, fieldnames=list(rows[0]))
     w.writeheader()
     for r in rows:
-        w.writerow({k: (f"{v:.15g}" if isinstance(v, float) else v) for k, v in r.items()})
+        # repr: the shortest text that reads back as the same float (a wrapped angle
+        # just below 2 pi must not print as 2 pi)
+        w.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in r.items()})
     return buf.getvalue()
 
 

@@ -64,7 +64,8 @@ class Periodic:
         return math.isfinite(x)
 
     def wrap(self, x: float) -> float:
-        return x % self.period
+        r = x % self.period
+        return 0.0 if r >= self.period else r     # -1e-17 % 2pi rounds to 2pi
 
     def __str__(self) -> str:
         return "any real (periodic, period %g)" % self.period

@@ -1,0 +1,68 @@
+"""Ctrl-C stops a run within 2 s at any stage, leaving complete files and
+run.json ``status: interrupted`` (real processes, real SIGINT)."""
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _start(*args):
+    return subprocess.Popen([sys.executable, "-m", "vdbvp", *args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _interrupt(proc, wait_for, timeout=120):
+    """Send SIGINT once ``wait_for()`` holds; return (seconds to exit, stderr)."""
+    t_end = time.time() + timeout
+    while not wait_for():
+        assert proc.poll() is None, proc.communicate()[1]
+        assert time.time() < t_end, "the run never reached the stage to interrupt"
+        time.sleep(0.05)
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    return time.perf_counter() - t0, err
+
+
+def _record(out):
+    try:
+        return json.loads((out / "run.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def test_interrupt_during_continuation(tmp_path):
+    out = tmp_path / "fig8"
+    proc = _start("run", "problems/fig8.yaml", "--out", str(out), "--quiet")
+    took, err = _interrupt(proc, lambda: (_record(out) or {}).get("branches"))
+    assert proc.returncode == 130 and "interrupted" in err, err
+    assert took < 2.0, took
+    rec = _record(out)
+    assert rec["status"] == "interrupted"
+    assert 1 <= len(rec["branches"]) < 6
+    for b in rec["branches"]:                 # every finished curve is complete on disk
+        rows = list(csv.DictReader(open(out / b["csv"])))
+        assert len(rows) == b["points"]
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temporary files
+
+
+def test_interrupt_during_the_type_grid_with_workers(tmp_path):
+    out = tmp_path / "fig3"
+    proc = _start("run", "problems/fig3.yaml", "--out", str(out), "--quiet", "--workers", "2")
+    t0 = time.time()
+    took, err = _interrupt(proc, lambda: time.time() - t0 > 2.5)   # imports done, grid running
+    assert proc.returncode == 130, err
+    assert took < 2.0, took
+    rec = _record(out)
+    assert rec is not None and rec["status"] == "interrupted"
+    time.sleep(0.5)
+    # forked workers carry the parent's command line (and would outlive it as orphans)
+    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True)
+    assert left.stdout.strip() == "", "worker processes left behind"
