@@ -27,66 +27,12 @@ from ..io import write_json, write_text
 from ..core.model import Periodic
 from .provenance import versions
 from .outputs import branch_record, csv_text, rows_of, write_h5
-from .schema import _where, load_run
+from .config import load_run
 from ..core.simulate import periodic_orbit
-from ..systems import SYSTEMS
 
 
 class RunError(VdbvpError):
     pass
-
-
-def _check(cfg: dict, system) -> None:
-    """Checks the schema cannot express: parameter names and domains."""
-    f, lines = cfg["_file"], cfg["_lines"]
-    names = system.parameter_names
-
-    def fail(where, msg):
-        raise RunError(f"{f}: line {lines.get(where, 1)}: {_where(where) or 'top level'}: {msg}")
-    for k in cfg["fixed"]:
-        if k not in names:
-            fail(("fixed", k), f"unknown parameter {k!r} (parameters: {', '.join(names)})")
-    axes = [cfg["plane"][a]["name"] for a in ("x", "y")]
-    for a, n in zip(("x", "y"), axes):
-        if n not in names:
-            fail(("plane", a, "name"), f"unknown parameter {n!r} (parameters: {', '.join(names)})")
-        if n in cfg["fixed"]:
-            fail(("plane", a, "name"), f"{n} is both fixed and a plane axis")
-        if not cfg["plane"][a]["min"] < cfg["plane"][a]["max"]:
-            fail(("plane", a), "min must be below max")
-    if axes[0] == axes[1]:
-        fail(("plane", "y", "name"), "the two plane axes must differ")
-    rest = [n for n in names if n not in cfg["fixed"] and n not in axes]
-    if rest:
-        fail(("fixed",), f"parameter {rest[0]!r} must be fixed or a plane axis")
-    if ("branches" in cfg) == ("discover" in cfg):
-        fail((), "give only one of 'branches' and 'discover'" if "branches" in cfg else
-             "'branches' (seeded curves) or 'discover' (automatic) is required")
-    seen = set()
-    for i, br in enumerate(cfg.get("branches", [])):
-        if br["name"] in seen:
-            fail(("branches", i, "name"), f"branch name {br['name']!r} is used twice")
-        seen.add(br["name"])
-        for k in br["start"]:
-            if k not in axes:
-                fail(("branches", i, "start", k), f"the start gives plane parameters only "
-                     f"({', '.join(axes)}), not {k!r}")
-        for ax in axes:
-            if ax not in br["start"]:
-                fail(("branches", i, "start"), f"the start needs a value for {ax}")
-        for k in br.get("user_values", {}):
-            if k not in axes and k != "mean_velocity":
-                fail(("branches", i, "user_values", k), f"user values are for {', '.join(axes)} "
-                     f"or mean_velocity, not {k!r}")
-        if br["locate"]["parameter"] not in axes:
-            fail(("branches", i, "locate", "parameter"), f"locate along a plane parameter "
-                 f"({', '.join(axes)}), not {br['locate']['parameter']!r}")
-        point = dict(cfg["fixed"], **br["start"])
-        for var in system.parameters:
-            if not var.domain.contains(point[var.name]):
-                key = ("branches", i, "start", var.name) if var.name in br["start"] \
-                    else ("fixed", var.name)
-                fail(key, f"{var.name} = {point[var.name]:g} is outside its domain {var.domain}")
 
 
 def _boxes(cfg: dict, system, names) -> dict:
@@ -244,23 +190,19 @@ def _start_vector(one: Continuation, two: Continuation, hit, split_t):
 def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
     """Run a file; a file with ``panels`` runs once per panel into ``<out>/<panel>/``
     and draws them side by side in ``<out>/<problem>.png``."""
-    cfg = load_run(path)
-    system = SYSTEMS[cfg.get("system", "vds")]()
+    run = load_run(path)                # every check of the file (config.py), before any work
+    cfg, system = run.legacy(), run.system
     out = Path(out_dir or Path("runs") / cfg["problem"])
     if "orbits" in cfg:
         return _run_orbits(cfg, system, out)
     if "panels" not in cfg:
-        _check(cfg, system)
         return _run_one(cfg, system, out, quiet, workers)
     panel_cfgs = []
-    for i, panel in enumerate(cfg["panels"]):
+    for panel in cfg["panels"]:
         pc = {k: v for k, v in cfg.items() if k != "panels"}
         pc["fixed"] = dict(cfg["fixed"], **panel["fixed"])
         pc["problem"] = f"{cfg['problem']}-{panel['name']}"
         pc["title"] = panel.get("title", f"({panel['name']})")
-        pc["_lines"] = {**cfg["_lines"], **{("fixed", k): cfg["_lines"].get(
-            ("panels", i, "fixed", k), 1) for k in panel["fixed"]}}
-        _check(pc, system)
         panel_cfgs.append((panel["name"], pc))
     t0 = time.perf_counter()
     records = [_run_one(pc, system, out / name, quiet, workers) for name, pc in panel_cfgs]

@@ -1,0 +1,424 @@
+"""A run as typed, checked objects: :func:`load_run` -> :class:`RunConfig`.
+
+YAML is only a front end: ``schema.read_yaml`` reads the file safely,
+``schema.run_schema`` (built from the chosen system's parameters) checks its
+shape, and this module evaluates the numbers and checks what a schema cannot
+say (domains, the plane box, which parameter is fixed or free, sizes). Every
+refusal is one line naming file, line and key (:meth:`RunConfig.where`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..core.atlas import AtlasOptions
+from ..core.collocation import Collocation
+from ..core.model import HybridSystem, Periodic
+from ..errors import VdbvpError
+from ..expressions import ExpressionError, parse_number
+from ..io import BadName, check_name
+from ..systems import SystemRefError, resolve
+from .schema import MAX_NTST, Document, RunFileError, read_yaml, run_schema, validate
+
+DEFAULT_SYSTEM = "vds"
+OUTPUTS = ("mean_velocity",)       # what the runner computes besides the parameters
+MAX_GRID_CELLS = 10_000            # simulations of the discovery grid
+MAX_VERIFY_CELLS = 40_000          # and of its verification grid
+
+
+@dataclass(frozen=True)
+class Axis:
+    name: str
+    min: float
+    max: float
+
+
+@dataclass(frozen=True)
+class Plane:
+    x: Axis
+    y: Axis
+
+    @property
+    def names(self) -> tuple:
+        return self.x.name, self.y.name
+
+
+@dataclass(frozen=True)
+class BranchSpec:
+    name: str
+    kind: str
+    start: dict                        # plane parameter -> value
+    locate_parameter: str
+    locate_direction: str              # "up" or "down"
+    max_steps: int | None = None
+    user_values: dict = field(default_factory=dict)   # name -> tuple of values
+    on_inadmissible: str = "stop"
+    label_at: tuple | None = None      # (x, y) of the curve's label in the figure
+
+
+@dataclass(frozen=True)
+class DiscoverOptions:
+    grid: tuple                        # (nx, ny)
+    verify: tuple | None = None
+    max_steps: int | None = None
+    kind: str = "sliding"
+    names: dict = field(default_factory=dict)         # curve name -> (x, y) on it
+
+
+@dataclass(frozen=True)
+class OrbitSpec:
+    name: str
+    params: dict
+    title: str = ""
+    periods: int | None = None
+
+
+@dataclass(frozen=True)
+class Panel:
+    name: str
+    title: str
+    fixed: dict                        # the panel's own values
+    full_fixed: dict                   # the run's fixed values with the panel's on top
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    file: str
+    problem: str
+    title: str
+    system_ref: str
+    system: HybridSystem = field(repr=False)
+    fixed: dict = field(default_factory=dict)
+    plane: Plane | None = None
+    collocation: Collocation = field(default_factory=Collocation)
+    atlas: AtlasOptions = field(default_factory=AtlasOptions)
+    branches: tuple = ()
+    discover: DiscoverOptions | None = None
+    orbits: tuple = ()
+    panels: tuple = ()
+    doc: Document | None = field(default=None, repr=False, compare=False)
+
+    def where(self, key_path=()) -> str:
+        """``file: line N: key`` of a key path such as ``("branches", 0, "start")``."""
+        return self.doc.where(tuple(key_path)) if self.doc else f"{self.file}: {key_path}"
+
+    def line(self, key_path=()) -> int:
+        return self.doc.line(tuple(key_path)) if self.doc else 1
+
+    def for_panel(self, panel: Panel) -> "RunConfig":
+        """The one-plane run of a panel: its own problem name, title and fixed values."""
+        return dataclasses.replace(self, problem=f"{self.problem}-{panel.name}",
+                                   title=panel.title, fixed=dict(panel.full_fixed), panels=())
+
+    def legacy(self) -> dict:
+        """The dict the runner read before RunConfig (until runs.py switches over)."""
+        return _legacy(self)
+
+
+# --------------------------------------------------------------------- loading
+def load_run(path: str | Path) -> RunConfig:
+    """Read and check a run file; raise a one-line VdbvpError naming file, key and line."""
+    doc = read_yaml(path)
+    if not isinstance(doc.data, dict):
+        raise RunFileError(f"{path}: a run file is a mapping with keys problem, fixed, plane, "
+                           "branches (or discover, or orbits)")
+    ref = doc.data.get("system", DEFAULT_SYSTEM)
+    if not isinstance(ref, str):
+        doc.fail(("system",), f"{ref!r} is not a system name or import path")
+    try:
+        system = resolve(ref, base_dir=Path(path).resolve().parent)
+    except SystemRefError as exc:
+        doc.fail(("system",) if "system" in doc.data else (), str(exc))
+    validate(doc, run_schema(system.parameter_names))
+    return _Builder(doc, ref, system).build()
+
+
+class _Builder:
+    """Turns a schema-valid document into a RunConfig, checking as it goes."""
+
+    def __init__(self, doc: Document, ref: str, system: HybridSystem):
+        self.doc, self.ref, self.system, self.data = doc, ref, system, doc.data
+        self.vars = {v.name: v for v in system.parameters}
+
+    def fail(self, path, message):
+        self.doc.fail(tuple(path), message)
+
+    def name(self, path, value, what="name") -> str:
+        try:
+            return check_name(value, what)
+        except BadName as exc:
+            self.fail(path, str(exc))
+
+    def number(self, path, value) -> float:
+        try:
+            return parse_number(value).value
+        except ExpressionError as exc:
+            self.fail(path, str(exc))
+
+    def param(self, path, name, value) -> float:
+        """A parameter value: whole periods dropped exactly, inside its domain."""
+        try:
+            num = parse_number(value)
+        except ExpressionError as exc:
+            self.fail(path, str(exc))
+        dom = self.vars[name].domain
+        x = num.reduced(dom.period) if isinstance(dom, Periodic) else num.value
+        if not dom.contains(x):
+            self.fail(path, f"{name} = {x:g} is outside its domain {dom}")
+        if isinstance(dom, Periodic):
+            try:
+                dom.wrap(x)                     # refuses an angle too large to mean anything
+            except VdbvpError as exc:
+                self.fail(path, str(exc))
+        return x
+
+    def params(self, path, mapping) -> dict:
+        return {k: self.param(tuple(path) + (k,), k, v) for k, v in mapping.items()}
+
+    # ---- the blocks of a run file
+    def build(self) -> RunConfig:
+        d = self.data
+        problem = self.name(("problem",), d["problem"], "problem name")
+        common = dict(file=self.doc.file, problem=problem, title=d.get("title", ""),
+                      system_ref=self.ref, system=self.system, doc=self.doc,
+                      collocation=self.collocation(), atlas=self.atlas())
+        if "orbits" in d:
+            for key in ("fixed", "plane", "branches", "discover", "panels"):
+                if key in d:
+                    self.fail((key,), f"a run with 'orbits' gives each orbit's parameters; "
+                              f"remove {key!r} (or the orbits)")
+            return RunConfig(**common, orbits=self.orbits())
+        for key in ("fixed", "plane"):
+            if key not in d:
+                self.fail((), f"'{key}' is required (or give orbits)")
+        if ("branches" in d) == ("discover" in d):
+            self.fail((), "give only one of 'branches' and 'discover'" if "branches" in d else
+                      "'branches' (seeded curves) or 'discover' (automatic) is required")
+        fixed = self.params(("fixed",), d["fixed"])
+        plane = self.plane()
+        panels = self.panels(problem, fixed, plane)
+        if not panels:
+            self.free_and_fixed(fixed, plane, ("fixed",))
+        for i, p in enumerate(panels):
+            self.free_and_fixed(p.full_fixed, plane, ("panels", i, "fixed"))
+        return RunConfig(**common, fixed=fixed, plane=plane, panels=panels,
+                         branches=self.branches(plane),
+                         discover=self.discover_options(plane))
+
+    def collocation(self) -> Collocation:
+        raw = dict(self.data.get("collocation", {}))
+        raw.setdefault("adapt", False)              # runs keep their mesh unless asked
+        if "ntst" in raw:
+            raw["ntst"] = int(raw["ntst"])
+            raw.setdefault("max_ntst", min(MAX_NTST, max(raw["ntst"], Collocation.max_ntst)))
+        for k in ("max_ntst", "ncol"):
+            if k in raw:
+                raw[k] = int(raw[k])
+        if "tol" in raw:
+            raw["tol"] = float(raw["tol"])
+        try:
+            return Collocation(**raw)
+        except VdbvpError as exc:
+            self.fail(("collocation",), str(exc))
+
+    def atlas(self) -> AtlasOptions:
+        raw = dict(self.data.get("atlas", {}))
+        for k in ("max_steps", "fast_iterations"):
+            if k in raw:
+                raw[k] = int(raw[k])
+        try:
+            return AtlasOptions(**raw)
+        except VdbvpError as exc:
+            self.fail(("atlas",), str(exc).removeprefix("atlas: "))
+
+    def plane(self) -> Plane:
+        axes = []
+        for a in ("x", "y"):
+            raw = self.data["plane"][a]
+            name = raw["name"]
+            if name not in self.vars:
+                self.fail(("plane", a, "name"), f"unknown parameter {name!r} "
+                          f"(parameters: {', '.join(self.vars)})")
+            lo, hi = (self.number(("plane", a, k), raw[k]) for k in ("min", "max"))
+            if not lo < hi:
+                self.fail(("plane", a), "min must be below max")
+            dom = self.vars[name].domain
+            for k, v in (("min", lo), ("max", hi)):
+                if not dom.contains(v):
+                    self.fail(("plane", a, k), f"the plane's {name} {k} = {v:g} is outside the "
+                              f"domain {dom} of {name}; keep the box inside the domain")
+            axes.append(Axis(name, lo, hi))
+        if axes[0].name == axes[1].name:
+            self.fail(("plane", "y", "name"), "the two plane axes must differ")
+        return Plane(*axes)
+
+    def free_and_fixed(self, fixed: dict, plane: Plane, path) -> None:
+        """Each parameter is fixed (``path`` names where) or a plane axis, never both."""
+        for a, n in zip(("x", "y"), plane.names):
+            if n in fixed:
+                where = path + (n,) if path[0] == "panels" and n in self.data_at(path) \
+                    else ("plane", a, "name")
+                self.fail(where, f"{n} is both fixed and a plane axis")
+        rest = [n for n in self.vars if n not in fixed and n not in plane.names]
+        if rest:
+            self.fail(path, f"parameter {rest[0]!r} must be fixed or a plane axis")
+
+    def data_at(self, path):
+        node = self.data
+        for k in path:
+            node = node[k]
+        return node
+
+    def panels(self, problem: str, fixed: dict, plane: Plane) -> tuple:
+        out, seen = [], set()
+        for i, raw in enumerate(self.data.get("panels", [])):
+            name = self.name(("panels", i, "name"), raw["name"], "panel name")
+            self.name(("panels", i, "name"), f"{problem}-{name}", "problem-panel name")
+            if name in seen:
+                self.fail(("panels", i, "name"), f"panel name {name!r} is used twice")
+            seen.add(name)
+            own = self.params(("panels", i, "fixed"), raw["fixed"])
+            out.append(Panel(name, raw.get("title", f"({name})"), own, {**fixed, **own}))
+        return tuple(out)
+
+    def branches(self, plane: Plane) -> tuple:
+        out, seen = [], set()
+        axes = plane.names
+        for i, raw in enumerate(self.data.get("branches", [])):
+            at = ("branches", i)
+            name = self.name(at + ("name",), raw["name"], "branch name")
+            if name in seen:
+                self.fail(at + ("name",), f"branch name {name!r} is used twice")
+            seen.add(name)
+            for k in raw["start"]:
+                if k not in axes:
+                    self.fail(at + ("start", k), f"the start gives plane parameters only "
+                              f"({', '.join(axes)}), not {k!r}")
+            for ax in axes:
+                if ax not in raw["start"]:
+                    self.fail(at + ("start",), f"the start needs a value for {ax}")
+            start = self.params(at + ("start",), raw["start"])
+            self.inside_box(plane, start, at + ("start",))
+            lp = raw["locate"]["parameter"]
+            if lp not in axes:
+                self.fail(at + ("locate", "parameter"), f"locate along a plane parameter "
+                          f"({', '.join(axes)}), not {lp!r}")
+            label = raw.get("label")
+            out.append(BranchSpec(
+                name, raw["kind"], start, lp, raw["locate"]["direction"],
+                int(raw["max_steps"]) if "max_steps" in raw else None,
+                self.user_values(at, raw.get("user_values", {}), axes),
+                raw.get("on_inadmissible", "stop"),
+                None if label is None else (self.number(at + ("label", "x"), label["x"]),
+                                            self.number(at + ("label", "y"), label["y"]))))
+        return tuple(out)
+
+    def inside_box(self, plane: Plane, point: dict, path) -> None:
+        """A point of a non-periodic plane axis must lie in the plane's box."""
+        for ax in (plane.x, plane.y):
+            if isinstance(self.vars[ax.name].domain, Periodic) or ax.name not in point:
+                continue
+            if not ax.min <= point[ax.name] <= ax.max:
+                self.fail(tuple(path) + (ax.name,), f"{ax.name} = {point[ax.name]:g} is outside "
+                          f"the plane [{ax.min:g}, {ax.max:g}]")
+
+    def user_values(self, at, raw: dict, axes) -> dict:
+        out = {}
+        for k, values in raw.items():
+            if k not in axes and k not in OUTPUTS:
+                self.fail(at + ("user_values", k), f"user values are for "
+                          f"{', '.join([*axes, *OUTPUTS])}, not {k!r}")
+            out[k] = tuple(self.number(at + ("user_values", k, j), v)
+                           for j, v in enumerate(values))
+        return out
+
+    def discover_options(self, plane: Plane) -> DiscoverOptions | None:
+        raw = self.data.get("discover")
+        if raw is None:
+            return None
+        grid = tuple(raw["grid"])
+        verify = tuple(raw["verify"]) if "verify" in raw else (2 * grid[0], 2 * grid[1])
+        for key, size, most in (("grid", grid, MAX_GRID_CELLS),
+                                ("verify", verify, MAX_VERIFY_CELLS)):
+            if size[0] * size[1] > most:
+                self.fail(("discover", key), f"{size[0]} x {size[1]} = {size[0] * size[1]} "
+                          f"cells is too many (at most {most})")
+        names = {}
+        for k, (x, y) in raw.get("names", {}).items():
+            at = ("discover", "names", k)
+            self.name(at, k, "curve name")
+            names[k] = (self.number(at + (0,), x), self.number(at + (1,), y))
+            self.inside_box(plane, dict(zip(plane.names, names[k])), at)
+        return DiscoverOptions(grid, tuple(raw["verify"]) if "verify" in raw else None,
+                               int(raw["max_steps"]) if "max_steps" in raw else None,
+                               raw.get("kind", "sliding"), names)
+
+    def orbits(self) -> tuple:
+        out, seen = [], set()
+        for i, raw in enumerate(self.data["orbits"]):
+            at = ("orbits", i)
+            name = self.name(at + ("name",), raw["name"], "orbit name")
+            if name in seen:
+                self.fail(at + ("name",), f"orbit name {name!r} is used twice")
+            seen.add(name)
+            params = {k: self.param(at + (k,), k, raw[k]) for k in self.vars}
+            out.append(OrbitSpec(name, params, raw.get("title", ""),
+                                 int(raw["periods"]) if "periods" in raw else None))
+        return tuple(out)
+
+
+# ---------------------------------------------------------------------- legacy
+def _legacy(cfg: RunConfig) -> dict:
+    """RunConfig -> the dict of the old loader, key for key."""
+    d = {"problem": cfg.problem, "system": cfg.system_ref, "_file": cfg.file,
+         "_lines": _Lines(cfg), "collocation": dataclasses.asdict(cfg.collocation),
+         "atlas": dataclasses.asdict(cfg.atlas)}
+    if cfg.title or (cfg.doc and "title" in cfg.doc.data):
+        d["title"] = cfg.title
+    if cfg.orbits:
+        d["orbits"] = [{"name": o.name, **o.params, **({"title": o.title} if o.title else {}),
+                        **({"periods": o.periods} if o.periods else {})} for o in cfg.orbits]
+        return d
+    d["fixed"] = dict(cfg.fixed)
+    d["plane"] = {a: {"name": ax.name, "min": ax.min, "max": ax.max}
+                  for a, ax in (("x", cfg.plane.x), ("y", cfg.plane.y))}
+    if cfg.panels:
+        d["panels"] = [{"name": p.name, "title": p.title, "fixed": dict(p.fixed)}
+                       for p in cfg.panels]
+    if cfg.branches:
+        d["branches"] = [_legacy_branch(b) for b in cfg.branches]
+    if cfg.discover:
+        o = cfg.discover
+        d["discover"] = {"grid": list(o.grid), "kind": o.kind,
+                         "names": {k: list(v) for k, v in o.names.items()}}
+        if o.verify:
+            d["discover"]["verify"] = list(o.verify)
+        if o.max_steps:
+            d["discover"]["max_steps"] = o.max_steps
+    return d
+
+
+def _legacy_branch(b: BranchSpec) -> dict:
+    out = {"name": b.name, "kind": b.kind, "start": dict(b.start),
+           "locate": {"parameter": b.locate_parameter, "direction": b.locate_direction},
+           "on_inadmissible": b.on_inadmissible}
+    if b.max_steps:
+        out["max_steps"] = b.max_steps
+    if b.user_values:
+        out["user_values"] = {k: list(v) for k, v in b.user_values.items()}
+    if b.label_at:
+        out["label"] = {"x": b.label_at[0], "y": b.label_at[1]}
+    return out
+
+
+class _Lines:
+    """``cfg["_lines"].get(path, default)`` of the old loader, without a table."""
+
+    def __init__(self, cfg: RunConfig):
+        self.cfg = cfg
+
+    def get(self, path, default=1) -> int:
+        return self.cfg.line(path) if self.cfg.doc else default
+
