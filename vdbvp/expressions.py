@@ -6,8 +6,9 @@ elements, integer literals (at most 20 digits) and every intermediate value
 at once instead of hanging).
 
 Besides the float, an expression is kept as ``q*pi + rest`` with ``q`` an exact
-rational whenever pi enters only linearly (``2*pi/3 + 2*pi*10**9``), so that a
-periodic parameter can drop whole periods exactly: :meth:`Number.reduced`.
+rational and ``rest`` a float. Where pi enters linearly (``2*pi/3 + 2*pi*10**9``)
+``q`` carries it, so that a periodic parameter can drop whole periods exactly
+(:meth:`Number.reduced`); elsewhere (``sin(pi/3)``, ``pi**2``) q is 0.
 """
 
 from __future__ import annotations
@@ -38,11 +39,11 @@ class ExpressionError(VdbvpError, ValueError):
 
 @dataclass(frozen=True)
 class Number:
-    """A finite value; ``value`` is its ordinary float evaluation and, when ``q`` is not
-    None, ``value == q*pi + rest`` up to rounding with ``q`` exact."""
+    """A finite value: ``value`` is its ordinary float evaluation, and
+    ``value == q*pi + rest`` up to rounding, with ``q`` exact."""
 
     value: float
-    q: Fraction | None = None
+    q: Fraction = Fraction(0)
     rest: float = 0.0
 
     def reduced(self, period: float) -> float:
@@ -50,7 +51,7 @@ class Number:
         when ``period`` is a rational multiple of pi (e.g. 2*pi); the remainder (and
         a value with no exact pi part) is left for ``Periodic.wrap``."""
         r = _pi_ratio(period)
-        if r is None or self.q is None or 0 <= self.q < r:
+        if r is None or 0 <= self.q < r:
             return self.value
         q = self.q - r * math.floor(self.q / r)
         return float(q) * math.pi + self.rest
@@ -122,6 +123,10 @@ class _Evaluator:
     def fail(self, why: str):
         raise ExpressionError(f"{self.text!r}: {why}")
 
+    def not_a_number(self, why: str):
+        raise ExpressionError(f"{self.text!r} is not a number or an arithmetic expression "
+                              f"such as 2*pi/3: {why} ({_HELP})")
+
     def check(self, x) -> float:
         if isinstance(x, complex) or not math.isfinite(x):
             self.fail("a value in it is not a finite real number (too large, or undefined)")
@@ -131,19 +136,19 @@ class _Evaluator:
         if isinstance(node, ast.Constant):
             v = node.value
             if isinstance(v, bool) or not isinstance(v, (int, float)):
-                self.fail(f"{v!r} is not a number ({_HELP})")
+                self.not_a_number(f"{v!r} is not a number")
             return _from_int(v, repr(v)) if isinstance(v, int) else \
                 Number(self.check(v), Fraction(0), v)
         if isinstance(node, ast.Name):
             if node.id not in _NAMES:
-                self.fail(f"unknown name {node.id!r} ({_HELP})")
+                self.not_a_number(f"unknown name {node.id!r}")
             q, rest = _NAMES[node.id]
             return Number(q * math.pi + rest if q else rest, q, rest)
         if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.UAdd, ast.USub)):
             a = self.number(node.operand)
             if isinstance(node.op, ast.UAdd):
                 return a
-            return Number(-a.value, None if a.q is None else -a.q, -a.rest)
+            return Number(-a.value, -a.q, -a.rest)
         if isinstance(node, ast.BinOp):
             return self.binop(node)
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) \
@@ -154,7 +159,7 @@ class _Evaluator:
             except (ValueError, OverflowError):
                 self.fail(f"{node.func.id}({a.value:g}) is not defined or too large")
             return _plain(self.check(v))
-        self.fail(f"unsupported element ({_HELP})")
+        self.not_a_number("unsupported element")
 
     def binop(self, node) -> Number:
         a, b = self.number(node.left), self.number(node.right)
@@ -163,34 +168,35 @@ class _Evaluator:
             if op is ast.Add or op is ast.Sub:
                 s = 1 if op is ast.Add else -1
                 v = self.check(a.value + s * b.value)
-                q = None if a.q is None or b.q is None else a.q + s * b.q
-                return self.exact(v, q, a.rest + s * b.rest)
+                return self.exact(v, a.q + s * b.q, a.rest + s * b.rest)
             if op is ast.Mult:
                 v = self.check(a.value * b.value)
                 if b.q == 0:
                     a, b = b, a                  # the pure number first
-                if a.q == 0 and b.q is not None:
+                if a.q == 0:
                     return self.exact(v, b.q * Fraction(a.rest), self.check(a.rest * b.rest))
                 return _plain(v)
             if op is ast.Div:
                 v = self.check(a.value / b.value)
-                if b.q == 0 and a.q is not None:
+                if b.q == 0:
                     return self.exact(v, a.q / Fraction(b.rest), self.check(a.rest / b.rest))
                 return _plain(v)
             if op is ast.Pow:
                 return _plain(self.check(math.pow(a.value, b.value)))
+        except ExpressionError:
+            raise
         except ZeroDivisionError:
             self.fail("division by zero")
         except (OverflowError, ValueError):
             self.fail("a power in it is too large or not a real number")
-        self.fail(f"unsupported operator ({_HELP})")
+        self.not_a_number("unsupported operator")
 
-    def exact(self, v: float, q: Fraction | None, rest: float) -> Number:
-        if q is None or max(q.numerator.bit_length(), q.denominator.bit_length()) > MAX_BITS:
+    def exact(self, v: float, q: Fraction, rest: float) -> Number:
+        if max(q.numerator.bit_length(), q.denominator.bit_length()) > MAX_BITS:
             return _plain(v)
         return Number(v, q, self.check(rest))
 
 
 def _plain(v: float) -> Number:
-    """A value with no exact pi part (its multiples of pi are only known in floats)."""
-    return Number(v, None, v)
+    """A value whose multiples of pi, if any, are only known in floats."""
+    return Number(v, Fraction(0), v)

@@ -1,6 +1,7 @@
-"""Command line: ``vdbvp orbit ...`` (and later ``vdbvp run FILE.yaml``).
+"""Command line: ``vdbvp orbit``, ``vdbvp run FILE.yaml``, ``vdbvp systems``, ``vdbvp reproduce``.
 
 Every user error ends with one line on stderr and exit code 2, no traceback.
+Every size, count and path is bounded or checked before any work.
 """
 
 from __future__ import annotations
@@ -9,11 +10,17 @@ import argparse
 import json
 import os
 import sys
+from pathlib import Path
 
 from .. import __version__
 from ..core.collocation import Collocation
 from ..errors import VdbvpError
-from ..expressions import evaluate
+from ..expressions import ExpressionError, parse_number
+
+MAX_NTST = 400
+MAX_PERIODS = 100
+MAX_WORKERS = 4 * (os.cpu_count() or 1)
+VDS_SHORTHANDS = ("eps", "alpha", "phi")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -21,75 +28,126 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
-def _number(text: str) -> float:
+# ------------------------------------------------------------ argument types
+def _number(text: str):
     try:
-        return evaluate(text)
-    except ValueError as exc:
+        return parse_number(text)
+    except ExpressionError as exc:
         raise argparse.ArgumentTypeError(str(exc))
 
 
-def _positive_int(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number")
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be at least 1")
-    return n
+def _whole(lo: int, hi: int):
+    def convert(text: str) -> int:
+        try:
+            n = int(text) if len(text) <= 12 else None
+        except ValueError:
+            n = None
+        if n is None:
+            raise argparse.ArgumentTypeError(f"{text[:20]!r} is not a whole number")
+        if not lo <= n <= hi:
+            raise argparse.ArgumentTypeError(f"{text!r} must be in {lo}..{hi}")
+        return n
+    return convert
 
 
+def _tolerance(text: str) -> float:
+    x = _number(text).value
+    if not 0 < x < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be above 0 and below 1")
+    return x
+
+
+def _folder(text: str) -> str:
+    if not text.strip() or "\0" in text:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a folder name")
+    return text
+
+
+def _param(text: str):
+    name, sep, value = text.partition("=")
+    name = name.strip()
+    if not sep or not name.isidentifier():
+        raise argparse.ArgumentTypeError(f"{text[:40]!r}: write NAME=VALUE, e.g. eps=0.6")
+    return name, _number(value)
+
+
+# ------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="vdbvp", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=f"vdbvp {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    orb = sub.add_parser("orbit", help="periodic orbit of the vibration-driven system at a point",
-                         description="Periodic stick-slip orbit of the vibration-driven system "
-                                     "(Li & Jiang 2018) at (eps, alpha, phi).")
-    orb.add_argument("--eps", type=_number, required=True, help="friction ratio, in (0, 1)")
-    orb.add_argument("--alpha", type=_number, required=True,
-                     help="normal-force modulation, in [0, 1]")
-    orb.add_argument("--phi", type=_number, required=True,
-                     help="phase shift; numbers or expressions such as 2*pi/3")
-    orb.add_argument("--json", action="store_true", help="print the orbit as one JSON object")
-    orb.add_argument("--plot", metavar="FILE.png", help="draw v(t) (and x(t) with --periods)")
-    orb.add_argument("--periods", type=_positive_int, metavar="N",
-                     help="also draw the displacement x(t) over N periods")
-    orb.add_argument("--method", choices=["simulation", "collocation"], default="simulation",
-                     help="exact event-driven simulation, or the collocation BVP of the "
-                          "simulated signature solved by IPOPT")
-    orb.add_argument("--ntst", type=_positive_int, default=Collocation.ntst,
-                     help=f"collocation: mesh intervals per segment (default {Collocation.ntst})")
-    orb.add_argument("--ncol", type=_positive_int, default=Collocation.ncol,
-                     help=f"collocation: Gauss points per interval, 2..7 (default {Collocation.ncol})")
-    orb.add_argument("--tol", type=_number, default=Collocation.tol,
-                     help=f"collocation: error tolerance of the mesh (default {Collocation.tol:g})")
-    orb.set_defaults(func=_cmd_orbit)
+    _orbit_parser(sub)
     run = sub.add_parser("run", help="a continuation run from a YAML file",
                          description="Continue the curves of a YAML run file; writes run.json, "
                                      "one CSV per branch, an HDF5 file and the figure.")
     run.add_argument("file", help="run file, e.g. problems/fig3.yaml")
-    run.add_argument("--out", metavar="DIR", help="output folder (default runs/<problem>/)")
+    run.add_argument("--out", metavar="DIR", type=_folder,
+                     help="output folder (default runs/<problem>/)")
     run.add_argument("--quiet", action="store_true", help="no progress display")
-    run.add_argument("--workers", type=_positive_int, default=1,
-                     help="processes for the type grids of a discover run (default 1)")
+    run.add_argument("--workers", type=_whole(1, MAX_WORKERS), default=1,
+                     help=f"processes for the type grids of a discover run (default 1, at "
+                          f"most {MAX_WORKERS})")
+    run.add_argument("--force", action="store_true",
+                     help="replace the results of a previous run in the output folder")
+    run.add_argument("--resume", action="store_true",
+                     help="finish an interrupted or failed run in the output folder")
     run.set_defaults(func=_cmd_run)
+    sysp = sub.add_parser("systems", help="the built-in systems and their parameters",
+                          description="List the built-in hybrid systems: parameters with "
+                                      "domains, states and modes.")
+    sysp.add_argument("--json", action="store_true", help="print them as one JSON list")
+    sysp.set_defaults(func=_cmd_systems)
     rep = sub.add_parser("reproduce", help="every run file in problems/ and the claims report",
                          description="Run every file in problems/ (in parallel processes) and "
                                      "write the table of the paper's claims.")
-    rep.add_argument("--out", metavar="DIR", default="runs/reproduce",
+    rep.add_argument("--out", metavar="DIR", type=_folder, default="runs/reproduce",
                      help="output folder (default runs/reproduce)")
-    rep.add_argument("--workers", type=_positive_int, default=os.cpu_count() or 1,
-                     help="processes (default: the number of cores)")
+    rep.add_argument("--workers", type=_whole(1, MAX_WORKERS), default=os.cpu_count() or 1,
+                     help=f"processes (default: the number of cores, at most {MAX_WORKERS})")
     rep.add_argument("--report", metavar="FILE.md", help="also write the report here "
                      "(the committed one is docs/reproduction.md)")
     rep.set_defaults(func=_cmd_reproduce)
     return parser
 
 
-def _cmd_reproduce(args) -> None:
-    from pathlib import Path
+def _orbit_parser(sub) -> None:
+    orb = sub.add_parser("orbit", help="periodic orbit of a system at a parameter point",
+                         description="Periodic orbit of a hybrid system at a parameter point "
+                                     "(default: the vibration-driven system of Li & Jiang 2018).")
+    orb.add_argument("--system", metavar="NAME|MODULE:ATTR",
+                     help="built-in system (see 'vdbvp systems'; default vds) or an import "
+                          "path such as mymodel:make_system")
+    orb.add_argument("--param", type=_param, action="append", metavar="NAME=VALUE",
+                     help="a parameter value (repeat for each); values may be expressions "
+                          "such as 2*pi/3")
+    orb.add_argument("--eps", type=_number, help="vds: friction ratio, in (0, 1)")
+    orb.add_argument("--alpha", type=_number, help="vds: normal-force modulation, in [0, 1]")
+    orb.add_argument("--phi", type=_number,
+                     help="vds: phase shift; numbers or expressions such as 2*pi/3")
+    orb.add_argument("--json", action="store_true", help="print the orbit as one JSON object")
+    orb.add_argument("--plot", metavar="FILE.png", help="draw v(t) (and x(t) with --periods)")
+    orb.add_argument("--periods", type=_whole(1, MAX_PERIODS), metavar="N",
+                     help=f"also draw the displacement x(t) over N periods (N <= {MAX_PERIODS})")
+    orb.add_argument("--method", choices=["simulation", "collocation"], default="simulation",
+                     help="exact event-driven simulation, or the collocation BVP of the "
+                          "simulated signature solved by IPOPT")
+    orb.add_argument("--ntst", type=_whole(1, MAX_NTST), default=Collocation.ntst,
+                     help=f"collocation: mesh intervals per segment, 1..{MAX_NTST} "
+                          f"(default {Collocation.ntst})")
+    orb.add_argument("--ncol", type=_whole(2, 7), default=Collocation.ncol,
+                     help=f"collocation: Gauss points per interval, 2..7 (default {Collocation.ncol})")
+    orb.add_argument("--tol", type=_tolerance, default=Collocation.tol,
+                     help=f"collocation: error tolerance of the mesh (default {Collocation.tol:g})")
+    orb.set_defaults(func=_cmd_orbit)
 
+
+# ----------------------------------------------------------------- commands
+def _cmd_reproduce(args) -> None:
     from ..audit.reproduce import reproduce
+    from .outdir import check_path
+    check_path(args.out)
+    if args.report:
+        _check_file_target(args.report, ".md", "--report")
     res = reproduce(Path(args.out), args.workers, Path(args.report) if args.report else None)
     rows = res["claims"]
     for r in rows:
@@ -100,7 +158,8 @@ def _cmd_reproduce(args) -> None:
 
 def _cmd_run(args) -> None:
     from .runs import run_file
-    rec = run_file(args.file, args.out, quiet=args.quiet, workers=args.workers)
+    rec = run_file(args.file, args.out, quiet=args.quiet, workers=args.workers,
+                   force=args.force, resume=args.resume)
     out = args.out or f"runs/{rec['problem']}"
     for o in rec.get("orbits", []):
         print(f"{o['name']:4s} {o['orbit_type']}: {{{', '.join(o['signature'])}}}  "
@@ -124,31 +183,89 @@ def _summary(rec: dict) -> None:
               f"{d['verify'][0]}x{d['verify'][1]} grid: {len(d['unexplained'])}")
 
 
+def _cmd_systems(args) -> None:
+    from ..systems import builtin
+    infos = builtin()
+    if args.json:
+        print(json.dumps([i.as_dict() for i in infos], indent=2))
+        return
+    for info in infos:
+        print(f"{info.name}: {info.description}")
+        for v in info.parameters:
+            print(f"  parameter {v.name:8s} {v.domain:34s} {v.description}")
+        print(f"  states: {', '.join(v.name for v in info.states)}")
+        print(f"  modes:  {', '.join(info.modes)}")
+
+
 def _cmd_orbit(args) -> None:
     from ..core.simulate import periodic_orbit
-    from ..systems import VDS
-
-    params = {"eps": args.eps, "alpha": args.alpha, "phi": args.phi}
-    VDS.parameter_vector(params)        # input errors before any work
+    ref, system, params = orbit_parameters(args)
+    if args.plot:
+        _check_file_target(args.plot, ".png", "--plot")
     settings = Collocation(ntst=args.ntst, ncol=args.ncol, tol=args.tol,
-                           max_ntst=max(args.ntst, Collocation.max_ntst))
-    orbit = periodic_orbit(VDS, params)
+                           max_ntst=min(MAX_NTST, max(args.ntst, Collocation.max_ntst)))
+    orbit = periodic_orbit(system, params)
     if args.method == "collocation":
         from ..core.bvp import solve_orbit
-        orbit = solve_orbit(VDS, params, settings=settings, guess=orbit)
+        orbit = solve_orbit(system, params, settings=settings, guess=orbit)
     if args.plot:
-        if not args.plot.lower().endswith(".png"):
-            raise VdbvpError(f"--plot {args.plot}: the file name must end in .png")
         from .plot import plot_orbit
         plot_orbit(orbit, args.plot, periods=args.periods)
     if args.json:
-        print(json.dumps(orbit.as_dict(), indent=2))
+        print(json.dumps({"system": ref, **orbit.as_dict()}, indent=2))
     else:
-        print(f"eps={args.eps:.6g} alpha={args.alpha:.6g} phi={args.phi:.6g}: "
-              f"{orbit.orbit_type} {{{', '.join(orbit.signature)}}}, "
+        point = " ".join(f"{k}={v:.6g}" for k, v in params.items())
+        print(f"{ref} {point}: {orbit.orbit_type} {{{', '.join(orbit.signature)}}}, "
               f"mean velocity {orbit.mean_velocity:.10g}")
         for s in orbit.segments:
             print(f"  {s.triplet or '?':4s} {s.mode:9s} t = {s.t_start:.12f} .. {s.t_end:.12f}")
+
+
+def orbit_parameters(args):
+    """(reference, system, {name: float}) of ``vdbvp orbit``'s arguments, checked."""
+    from ..core.model import Periodic
+    from ..systems import resolve
+    ref = args.system or "vds"
+    system = resolve(ref, base_dir=Path.cwd())
+    names = system.parameter_names
+    given = {k: getattr(args, k) for k in VDS_SHORTHANDS if getattr(args, k) is not None}
+    if given and ref != "vds":
+        raise VdbvpError(f"--{'/--'.join(given)}: shorthands for the vds system only; for "
+                         f"{ref} give --param NAME=VALUE (parameters: {', '.join(names)})")
+    for name, value in args.param or []:
+        if name in given:
+            raise VdbvpError(f"parameter {name} is given twice")
+        given[name] = value
+    for name in given:
+        if name not in names:
+            raise VdbvpError(f"unknown parameter {name!r} for {ref} "
+                             f"(parameters: {', '.join(names)})")
+    missing = [n for n in names if n not in given]
+    if missing:
+        how = " or ".join([f"--{missing[0]}"] * (ref == "vds") + [f"--param {missing[0]}=VALUE"])
+        raise VdbvpError(f"missing parameter{'s' * (len(missing) > 1)} {', '.join(missing)} "
+                         f"for {ref} (parameters: {', '.join(names)}); give {how}")
+    params = {}
+    for v in system.parameters:
+        num = given[v.name]
+        params[v.name] = num.reduced(v.domain.period) if isinstance(v.domain, Periodic) \
+            else num.value
+    system.parameter_vector(params)        # domain errors before any work
+    return ref, system, params
+
+
+def _check_file_target(path: str, suffix: str, what: str) -> None:
+    """A file the command will write: right suffix, in an existing writable folder."""
+    p = Path(path)
+    if not path.lower().endswith(suffix):
+        raise VdbvpError(f"{what} {path}: the file name must end in {suffix}")
+    if p.is_dir():
+        raise VdbvpError(f"{what} {path}: is a folder; give a file name")
+    parent = p.parent
+    if not parent.is_dir():
+        raise VdbvpError(f"{what} {path}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise VdbvpError(f"{what} {path}: cannot write there (no permission or read-only)")
 
 
 def main(argv=None) -> int:
@@ -157,12 +274,16 @@ def main(argv=None) -> int:
     try:
         args.func(args)
     except VdbvpError as exc:
-        print(f"vdbvp: error: {exc}", file=sys.stderr)
+        print(f"vdbvp: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vdbvp: interrupted", file=sys.stderr)
         return 130
     return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 if __name__ == "__main__":

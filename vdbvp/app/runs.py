@@ -28,6 +28,7 @@ from ..core.model import Periodic
 from .provenance import versions
 from .outputs import branch_record, csv_text, rows_of, write_h5
 from .config import load_run
+from .outdir import OutputFolder, check_path
 from ..core.simulate import periodic_orbit
 
 
@@ -187,12 +188,40 @@ def _start_vector(one: Continuation, two: Continuation, hit, split_t):
     return w
 
 
-def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1) -> dict:
+def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1, force: bool = False,
+             resume: bool = False) -> dict:
     """Run a file; a file with ``panels`` runs once per panel into ``<out>/<panel>/``
-    and draws them side by side in ``<out>/<problem>.png``."""
+    and draws them side by side in ``<out>/<problem>.png``. The file and the output
+    folder are checked before any work (config.load_run, OutputFolder.open); run.json
+    ends with ``status`` complete, failed or interrupted."""
     run = load_run(path)                # every check of the file (config.py), before any work
     cfg, system = run.legacy(), run.system
-    out = Path(out_dir or Path("runs") / cfg["problem"])
+    out = Path("runs") / cfg["problem"] if out_dir is None else check_path(out_dir)
+    if resume:
+        raise RunError(f"{out}: --resume is not yet supported by the runner")
+    with OutputFolder.open(out, force=force) as folder:
+        folder.write_status("running", problem=cfg["problem"], file=cfg["_file"])
+        try:
+            record = _run(cfg, system, out, quiet, workers)
+        except KeyboardInterrupt:
+            _final_status(folder, "interrupted")
+            raise
+        except BaseException as exc:
+            _final_status(folder, "failed", error=str(exc).splitlines()[0] if str(exc) else
+                          type(exc).__name__)
+            raise
+        record["status"] = folder.write_status("complete")["status"]
+    return record
+
+
+def _final_status(folder, status: str, **fields) -> None:
+    try:
+        folder.write_status(status, **fields)
+    except VdbvpError:
+        pass                            # e.g. the disk is full: the original error is reported
+
+
+def _run(cfg: dict, system, out: Path, quiet: bool, workers: int) -> dict:
     if "orbits" in cfg:
         return _run_orbits(cfg, system, out)
     if "panels" not in cfg:

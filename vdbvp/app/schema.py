@@ -119,8 +119,9 @@ class Document:
 def read_yaml(path: str | Path) -> Document:
     """Read and check a YAML file; every refusal is a one-line RunFileError."""
     text = _read_text(Path(path))
-    loader = _Loader(text)
+    loader = None
     try:
+        loader = _Loader(text)
         root = loader.get_single_node()
         if root is not None:
             _check_graph(root, loader)
@@ -133,7 +134,8 @@ def read_yaml(path: str | Path) -> Document:
     except RecursionError:
         raise RunFileError(f"{path}: the file is nested too deeply") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     return Document(str(path), data, root)
 
 

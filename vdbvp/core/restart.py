@@ -7,7 +7,6 @@ import numpy as np
 from .bvp import BVPSolution, DiscreteBVP, SignatureProblem, discretize
 from .collocation import Collocation, SegmentMesh
 from ..errors import VdbvpError
-from ..systems import SYSTEMS
 
 
 class RestartError(VdbvpError):
@@ -23,11 +22,17 @@ def load_solution(h5_path, branch: str, step: int, settings: Collocation | None 
     """
     import h5py
 
-    with h5py.File(h5_path, "r") as f:
+    try:
+        f = h5py.File(h5_path, "r")
+    except (OSError, ValueError) as exc:      # missing, unreadable or not HDF5
+        why = "no such file" if isinstance(exc, FileNotFoundError) else \
+            (str(exc).splitlines() or ["not an HDF5 file"])[0]
+        raise RestartError(f"{h5_path}: cannot read the saved run ({why})") from None
+    with f:
         if branch not in f:
             raise RestartError(f"{h5_path}: no branch {branch!r} (branches: {', '.join(f)})")
         g = f[branch]
-        system = SYSTEMS[f.attrs["system"]]()
+        system = _system(f, h5_path)
         rows = g["w"].shape[0]
         if not 0 <= step < rows:
             raise RestartError(f"{h5_path}: branch {branch} has steps 0..{rows - 1}, not {step}")
@@ -44,6 +49,18 @@ def load_solution(h5_path, branch: str, step: int, settings: Collocation | None 
     settings = settings or Collocation(ntst=meshes[0].ntst, ncol=ncol, adapt=False)
     bvp = DiscreteBVP(problem, settings, meshes)
     return BVPSolution(bvp, np.asarray(w), np.asarray(p))
+
+
+def _system(f, h5_path):
+    """The system the file records (its reference: a built-in name or an import path)."""
+    from ..systems import resolve          # systems import core; resolve only when reading
+    ref = f.attrs.get("system_ref", f.attrs.get("system"))
+    if ref is None:
+        raise RestartError(f"{h5_path}: the file does not record its system")
+    try:
+        return resolve(str(ref))
+    except VdbvpError as exc:
+        raise RestartError(f"{h5_path}: {exc}") from None
 
 
 def restart_signature(sol, signature: list, drop_tol: float = 1e-6, settings=None):
