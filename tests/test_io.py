@@ -157,7 +157,7 @@ def test_a_folder_with_a_previous_run_is_refused_unless_force(tmp_path):
     with OutputFolder.open(out, force=True) as folder:
         assert folder.previous == {"problem": "old", "status": "complete"}
     left = sorted(str(p.relative_to(out)) for p in out.rglob("*") if p.is_file())
-    assert left == [".vdbvp.lock", "notes.txt"]                 # no stale result remains
+    assert left == ["notes.txt"]                                # no stale result remains
 
 
 def test_resume_keeps_the_results(tmp_path):
@@ -188,7 +188,8 @@ def test_names_cannot_leave_the_folder(tmp_path):
         assert folder.write_text("cs1", ".csv", "x") == tmp_path / "out" / "cs1.csv"
         with pytest.raises(ValueError):
             folder.write_status("done")
-    assert sorted(p.name for p in tmp_path.rglob("*")) == [".vdbvp.lock", "cs1.csv", "out"]
+        assert (tmp_path / "out" / ".vdbvp.lock").exists()       # while open
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["cs1.csv", "out"]
 
 
 def _child(code: str) -> subprocess.Popen:
@@ -237,7 +238,7 @@ def test_a_write_killed_by_sigkill_leaves_nothing_stale(tmp_path):
     assert len(stale) == 1 and is_temporary(stale[0])           # what SIGKILL leaves
     (out / ".old.csv.abcd1234.csv").write_text("left by an earlier version")
     OutputFolder.open(out).close()
-    assert sorted(p.name for p in out.iterdir()) == [".vdbvp.lock", "fig.h5"]
+    assert sorted(p.name for p in out.iterdir()) == ["fig.h5"]
     assert (out / "fig.h5").read_bytes() == b"complete"
 
 

@@ -1,8 +1,10 @@
-"""Bad run files through the real command line: ``python -m vdbvp.app.cli run FILE``.
+"""Bad run files through the command line: ``vdbvp run FILE``.
 
 Every case must end with exit code 2 and exactly one line on stderr (no traceback)
 that names the file, the key path and the line where the error is, before any
-computation (so fast, and no output folder is created).
+computation (so fast, and no output folder is created). The cases run through
+``cli.main`` in this process (an uncaught exception fails the test, as a
+traceback would); a few go through a real ``python -m vdbvp.app.cli`` process.
 """
 import subprocess
 import sys
@@ -10,6 +12,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from vdbvp.app.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -95,13 +99,32 @@ CASES = [
     ("plane-min-equals-max", replace("min: 0, max: 2*pi", "min: 1, max: 1"), 5, "plane.x",
      ["min must be below max"]),
     ("ncol-too-large", replace("ncol: 5", "ncol: 9"), 7, "collocation.ncol", ["9", "7"]),
+    ("duplicate-key", replace("    kind: crossing_sliding\n    start: {",
+                              "    kind: crossing_sliding\n    kind: adding_sliding\n    start: {"),
+     12, "branches[0].kind", ["duplicate key 'kind' (lines 11 and 12)"]),
+    ("plane-max-inf", replace("max: 0.999", "max: .inf"), 6, "plane.y.max", ["not a finite"]),
+    ("plane-outside-domain", replace("max: 0.999", "max: 1.5"), 6, "plane.y.max",
+     ["outside the domain (0, 1)"]),
+    ("h-grow-below-one", replace("h0: 0.02", "h0: 0.02, h_grow: 0.5"), 8, "atlas.h_grow",
+     ["minimum of 1"]),
+    ("name-with-newline", replace("name: cs1", 'name: "cs1\\n"'), 10, "branches[0].name",
+     ["not allowed"]),
+    ("huge-exponent", replace("      phi: 5*pi/3", '      phi: "9**9**9"'), 17,
+     "branches[1].start.phi", ["too large"]),
 ]
 
 
-def run_cli(path, out):
+def run_cli(path, out, capsys=None):
+    """``vdbvp run PATH --out OUT --quiet``: in this process with ``capsys``, else a real one."""
+    args = ["run", str(path), "--out", str(out), "--quiet"]
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, "-m", "vdbvp.app.cli", "run", str(path), "--out", str(out),
-                        "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    if capsys is not None:
+        code = main(args)
+        cap = capsys.readouterr()
+        r = subprocess.CompletedProcess(args, code, cap.out, cap.err)
+    else:
+        r = subprocess.run([sys.executable, "-m", "vdbvp.app.cli", *args], cwd=ROOT,
+                           capture_output=True, text=True, timeout=60)
     return r, time.perf_counter() - t0
 
 
@@ -128,11 +151,11 @@ def test_base_file_is_valid():
 
 
 @pytest.mark.parametrize("case_id, edit, line, key, words", CASES, ids=[c[0] for c in CASES])
-def test_bad_run_file(tmp_path, case_id, edit, line, key, words):
+def test_bad_run_file(tmp_path, capsys, case_id, edit, line, key, words):
     path = tmp_path / f"{case_id}.yaml"
     path.write_text(edit(BASE))
     out = tmp_path / "out"
-    r, seconds = run_cli(path, out)
+    r, seconds = run_cli(path, out, capsys)
     msg = check_one_line_error(r, seconds, out)
     assert str(path) in msg, msg                                   # the file
     assert f"line {line}:" in msg, f"expected line {line}: {msg}"  # the line
@@ -142,12 +165,33 @@ def test_bad_run_file(tmp_path, case_id, edit, line, key, words):
         assert w in msg, (w, msg)
 
 
-def test_missing_file(tmp_path):
+def test_missing_file(tmp_path, capsys):
     path = tmp_path / "no-such-run.yaml"
     out = tmp_path / "out"
-    r, seconds = run_cli(path, out)
+    r, seconds = run_cli(path, out, capsys)
     msg = check_one_line_error(r, seconds, out)
     assert str(path) in msg and "cannot read" in msg, msg
+
+
+@pytest.mark.parametrize("case_id", ["duplicate-key", "yaml-unclosed-bracket"])
+def test_through_a_real_process(tmp_path, case_id):
+    _, edit, line, key, words = next(c for c in CASES if c[0] == case_id)
+    path = tmp_path / f"{case_id}.yaml"
+    path.write_text(edit(BASE))
+    r, seconds = run_cli(path, tmp_path / "out")
+    msg = check_one_line_error(r, seconds, tmp_path / "out")
+    assert f"line {line}:" in msg and all(w in msg for w in words), msg
+
+
+@pytest.mark.parametrize("content", [b"\x89PNG\r\n\x1a\n\0\0", "problem: p\n".encode("utf-16"),
+                                     b"problem: caf\xe9\n", b"a: &l [*l]\n",
+                                     b"problem: " + b"9" * 5001 + b"\n"])
+def test_unreadable_files(tmp_path, capsys, content):
+    path = tmp_path / "f.yaml"
+    path.write_bytes(content)
+    r, seconds = run_cli(path, tmp_path / "out", capsys)
+    msg = check_one_line_error(r, seconds, tmp_path / "out")
+    assert str(path) in msg, msg
 
 
 def test_at_least_ten_kinds():

@@ -2,8 +2,8 @@
 
 :meth:`OutputFolder.open` refuses, with one line, a path that is empty, a file,
 not writable (read-only file system, no permission) or on a nearly full disk;
-takes an exclusive lock (``.vdbvp.lock``, ``fcntl.flock``) so that two runs
-never write into one folder at once; removes the hidden temporary files that a
+takes an exclusive lock (``.vdbvp.lock``, ``fcntl.flock``, removed on close) so
+that two runs never write into one folder at once; removes the hidden temporary files that a
 killed write left behind; and refuses a folder holding another run's results
 (its ``run.json``) unless ``force`` (the old results are removed first, so no
 stale file remains) or ``resume`` (they are kept for the runner to continue).
@@ -137,7 +137,11 @@ class OutputFolder:
         return rec
 
     def close(self) -> None:
+        """Release the lock and remove its file (while still holding it)."""
         if self._lock_fd is not None:
+            if _same_file(self._lock_fd, self.path / LOCK_NAME):
+                with contextlib.suppress(OSError):
+                    os.unlink(self.path / LOCK_NAME)
             os.close(self._lock_fd)          # releases the flock
             self._lock_fd = None
 
@@ -168,21 +172,38 @@ def _probe(p: Path, what: str) -> None:
 
 
 def _lock(p: Path, what: str) -> int:
-    try:
-        fd = os.open(p / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
-    except OSError as exc:
-        raise OutputFolderError(f"{what} {p}: cannot create its lock file "
-                                f"({exc.strerror or exc})") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as exc:
-        os.close(fd)
-        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-            raise OutputFolderError(f"{what} {p}: another vdbvp run is writing into this "
-                                    "folder; wait for it to finish or choose another folder") \
+    """An fd holding ``flock`` on ``p/.vdbvp.lock``. The file is removed when the folder
+    is closed, so after locking check that the path still names the locked file (else
+    another run removed it meanwhile: lock the new one)."""
+    path = p / LOCK_NAME
+    for _ in range(5):
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        except OSError as exc:
+            raise OutputFolderError(f"{what} {p}: cannot create its lock file "
+                                    f"({exc.strerror or exc})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise OutputFolderError(f"{what} {p}: another vdbvp run is writing into this "
+                                        "folder; wait for it to finish or choose another "
+                                        "folder") from None
+            raise OutputFolderError(f"{what} {p}: cannot lock it ({exc.strerror or exc})") \
                 from None
-        raise OutputFolderError(f"{what} {p}: cannot lock it ({exc.strerror or exc})") from None
-    return fd
+        if _same_file(fd, path):
+            return fd
+        os.close(fd)
+    raise OutputFolderError(f"{what} {p}: cannot lock it (its lock file keeps changing)")
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
 
 
 def _read_record(path: Path) -> dict | None:

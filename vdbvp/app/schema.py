@@ -43,8 +43,6 @@ def where_text(path) -> str:
         .replace(".[", "[")
 
 
-_where = where_text            # the name runs.py and discover.py knew
-
 
 # ------------------------------------------------------------------ reading
 class _Loader(yaml.SafeLoader):

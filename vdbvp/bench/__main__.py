@@ -124,12 +124,10 @@ def first_point() -> None:
     from ..core.bvp import SignatureProblem
     from ..core.collocation import Collocation
     from ..core.continuation import Continuation
-    from ..app.runs import _check
-    from ..app.schema import load_run
+    from ..app.schema import load_run          # checks the file as the runner does
     from ..core.simulate import periodic_orbit
     from ..systems import VDS
     cfg = load_run(Path(__file__).resolve().parents[1] / "problems" / "fig3.yaml")
-    _check(cfg, VDS)
     br = cfg["branches"][0]
     params = dict(cfg["fixed"], **br["start"])
     orbit = periodic_orbit(VDS, params)
