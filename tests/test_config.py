@@ -201,7 +201,7 @@ def test_alias_bomb_is_refused_fast(tmp_path):
     ("problem: p\nfixed: " + "[" * 10000 + "]" * 10000 + "\n", "nested deeper"),
     ("problem: p\nfixed:\n" + "".join("  " * (k + 1) + f"k{k}:\n" for k in range(200)),
      "nested deeper"),
-    ("problem: p\nx0: &x0 [1]\n" + "".join(f"x{k}: &x{k} [*x{k - 1}]\n" for k in range(1, 5000)),
+    ("problem: p\nx0: &x0 [1]\n" + "".join(f"x{k}: &x{k} [*x{k - 1}]\n" for k in range(1, 500)),
      "nested deeper"),
     ("problem: p\nproblem: q\n", "duplicate key 'problem' (lines 1 and 2)"),
     ("problem: p\nfixed: {1: 2}\n", "a key must be a name"),

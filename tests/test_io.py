@@ -269,22 +269,39 @@ def in_small_disk(tmp_path, size: str, code: str, read_only: bool = False):
 
 @needs_tmpfs
 def test_disk_full_during_a_write(tmp_path):
+    """Text, HDF5 and PNG writes into a full tmpfs: one line each, the old file intact."""
     r = in_small_disk(tmp_path, "256k", """
         import json, os, sys
         from pathlib import Path
-        from vdbvp.io import WriteError, write_text
+        import h5py, numpy as np
+        import matplotlib; matplotlib.use("Agg"); import matplotlib.pyplot as plt
+        from vdbvp.io import WriteError, atomic_path, write_text
         disk = Path(sys.argv[1])
         write_text(disk / "run.json", "complete\\n")
-        try:
+        def text():
             write_text(disk / "run.json", "x" * 1_000_000)
-            print(json.dumps({"error": None}))
-        except WriteError as exc:
-            print(json.dumps({"error": str(exc), "kept": (disk / "run.json").read_text(),
-                              "files": sorted(os.listdir(disk))}))
+        def hdf5():
+            with atomic_path(disk / "run.h5") as tmp, h5py.File(tmp, "w") as f:
+                f.create_dataset("w", data=np.random.rand(200_000))
+        def png():
+            fig, ax = plt.subplots(figsize=(20, 20))
+            ax.imshow(np.random.rand(800, 800))
+            with atomic_path(disk / "run.png") as tmp:
+                fig.savefig(tmp, format="png")
+        errors = []
+        for write in (text, hdf5, png):
+            try:
+                write()
+                errors.append(None)
+            except WriteError as exc:
+                errors.append(str(exc))
+        print(json.dumps({"errors": errors, "kept": (disk / "run.json").read_text(),
+                          "files": sorted(os.listdir(disk))}))
     """)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["error"] and "No space left" in out["error"] and "\n" not in out["error"]
+    for err in out["errors"]:
+        assert err and "no space left on the disk" in err and "\n" not in err, err
     assert out["kept"] == "complete\n" and out["files"] == ["run.json"]
 
 

@@ -11,15 +11,18 @@ the output folder can remove it when it is next opened.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import re
+import shutil
 import tempfile
 from pathlib import Path
 
 from .errors import VdbvpError
 
 NAME_RULE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
+FULL_BELOW = 1 << 20          # free bytes under which a failed write is put down to a full disk
 NAME_HELP = "1-64 letters, digits, '_' or '-', starting with a letter or digit"
 _TEMPORARY = re.compile(r"\.(?P<name>.+)\.[a-z0-9_]{8}\.tmp(\.[A-Za-z0-9]+)?"
                         r"|\.(?P<old>.+(?P<ext>\.[A-Za-z0-9]+))\.[a-z0-9_]{8}(?P=ext)")
@@ -75,20 +78,34 @@ def atomic_path(path: str | os.PathLike):
         os.close(fd)
         os.chmod(tmp, 0o666 & ~current_umask())
     except OSError as exc:
-        raise WriteError(f"{path}: cannot write ({_reason(exc)})") from None
+        raise WriteError(f"{path}: cannot write ({_reason(exc, path.parent)})") from None
     try:
         yield Path(tmp)
         os.replace(tmp, path)
     except OSError as exc:
-        raise WriteError(f"{path}: cannot write ({_reason(exc)}); "
+        raise WriteError(f"{path}: cannot write ({_reason(exc, path.parent)}); "
                          "the previous version of the file, if any, is unchanged") from None
     finally:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
 
 
-def _reason(exc: OSError) -> str:
-    return exc.strerror or (str(exc).splitlines() or [type(exc).__name__])[0]
+def _reason(exc: OSError, folder: Path) -> str:
+    """A short reason; libraries (h5py) do not always set errno, so a disk that is
+    (nearly) full is checked for itself."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT) or _free(folder) < FULL_BELOW:
+        return "no space left on the disk"
+    if exc.errno == errno.EROFS:
+        return "read-only file system"
+    text = (str(exc.strerror or exc).splitlines() or [type(exc).__name__])[0]
+    return text[:160]
+
+
+def _free(folder: Path) -> int:
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return FULL_BELOW                       # unknown: do not claim it is full
 
 
 def write_text(path, text: str) -> None:

@@ -108,8 +108,8 @@ def describe(name: str) -> SystemInfo:
     system = resolve(name)
     text = getattr(system, "description", None) or getattr(factory, "description", None)
     if not text:
-        module = sys.modules.get(getattr(factory, "__module__", "")) if factory else None
-        text = (getattr(module, "__doc__", None) or "").strip()
+        module_name = factory.__module__ if factory else name.partition(":")[0]
+        text = (getattr(sys.modules.get(module_name), "__doc__", None) or "").strip()
     info = lambda vs: tuple(VariableInfo(v.name, str(v.domain), v.description)  # noqa: E731
                             for v in vs)
     return SystemInfo(name, (text.splitlines() or [""])[0], info(system.parameters),
