@@ -279,6 +279,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("vdbvp: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:             # the reader went away (``| head``): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     return 0
 
 
