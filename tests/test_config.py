@@ -318,6 +318,8 @@ def test_resolve_and_the_registry():
     assert resolve("vds").parameter_names == ["eps", "alpha", "phi"]
     assert resolve("vdbvp.systems.vds:make_vds").parameter_names == ["eps", "alpha", "phi"]
     assert resolve("vdbvp.systems.vds:VDS").name == "vds"
+    own = resolve("friction_oscillator")
+    assert resolve(own) is own
     for bad in ("", None, "vds:"):
         with pytest.raises(SystemRefError):
             resolve(bad)

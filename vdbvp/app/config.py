@@ -23,7 +23,7 @@ from ..systems import SystemRefError, resolve
 from .schema import MAX_NTST, Document, RunFileError, read_yaml, run_schema, validate
 
 DEFAULT_SYSTEM = "vds"
-OUTPUTS = ("mean_velocity",)       # what the runner computes besides the parameters
+OUTPUTS = ("mean_velocity",)       # the runner's output where a system names none
 MAX_GRID_CELLS = 10_000            # simulations of the discovery grid
 MAX_VERIFY_CELLS = 40_000          # and of its verification grid
 
@@ -325,11 +325,12 @@ class _Builder:
                           f"the plane [{ax.min:g}, {ax.max:g}]")
 
     def user_values(self, at, raw: dict, axes) -> dict:
+        outputs = list(getattr(self.system, "outputs", OUTPUTS))   # HybridSystem.output names
         out = {}
         for k, values in raw.items():
-            if k not in axes and k not in OUTPUTS:
+            if k not in axes and k not in outputs:
                 self.fail(at + ("user_values", k), f"user values are for "
-                          f"{', '.join([*axes, *OUTPUTS])}, not {k!r}")
+                          f"{', '.join([*axes, *outputs])}, not {k!r}")
             out[k] = tuple(self.number(at + ("user_values", k, j), v)
                            for j, v in enumerate(values))
         return out

@@ -20,10 +20,13 @@ class SystemRefError(VdbvpError, ValueError):
     """A system reference names no built-in system or cannot be imported."""
 
 
-def resolve(ref: str, base_dir=None) -> HybridSystem:
+def resolve(ref, base_dir=None) -> HybridSystem:
     """The system ``ref`` names: a built-in name (``vds``) or ``"package.module:attr"``,
-    where attr is a HybridSystem or a callable returning one. ``base_dir`` (the
-    folder of a run file) is on ``sys.path`` during the import only."""
+    where attr is a HybridSystem or a callable returning one (a HybridSystem itself is
+    returned as it is). ``base_dir`` (the folder of a run file) is on ``sys.path``
+    during the import only."""
+    if isinstance(ref, HybridSystem):
+        return ref
     if not isinstance(ref, str) or not ref.strip():
         raise SystemRefError(f"system {ref!r}: give a built-in name ({', '.join(SYSTEMS)}) "
                              "or an import path 'package.module:attr'")
