@@ -212,7 +212,7 @@ def _cmd_orbit(args) -> None:
         from .plot import plot_orbit
         plot_orbit(orbit, args.plot, periods=args.periods)
     if args.json:
-        print(json.dumps({"system": ref, **orbit.as_dict()}, indent=2))
+        print(json.dumps({**orbit.as_dict(), "system": ref}, indent=2))  # the reference given
     else:
         point = " ".join(f"{k}={v:.6g}" for k, v in params.items())
         print(f"{ref} {point}: {orbit.orbit_type} {{{', '.join(orbit.signature)}}}, "
