@@ -19,10 +19,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-from ..core.curves import (Curve, CurveKind, CurveSpec, Failure, Numerics, continue_curve,
+from ..core.curves import (Curve, CurveKind, CurveSpec, Failure, continue_curve,
                            switch_at_vanishing)
 from ..core.results import LocateStatus, PointKind, SpecialPoint
 from ..core.simulate import SimOptions, periodic_orbit
@@ -37,8 +38,8 @@ PREFIX = {CurveKind.CROSSING_SLIDING: "cs", CurveKind.SWITCHING_SLIDING: "ss",
 
 # ------------------------------------------------------------------ grids
 @lru_cache(maxsize=8)
-def _system(ref):
-    return resolve(ref)
+def _system(ref, base_dir):
+    return resolve(ref, base_dir=base_dir)
 
 
 def classify(system, params: dict, drift: str | None = None) -> tuple:
@@ -55,8 +56,8 @@ def classify(system, params: dict, drift: str | None = None) -> tuple:
 
 
 def _row(args):
-    ref, fixed, xn, yn, xs, y, drift = args
-    system = _system(ref) if isinstance(ref, str) else ref
+    (ref, base_dir), fixed, xn, yn, xs, y, drift = args
+    system = _system(ref, base_dir) if isinstance(ref, str) else ref
     return [classify(system, dict(fixed, **{xn: float(x), yn: float(y)}), drift) for x in xs]
 
 
@@ -70,12 +71,14 @@ class TypeGrid:
     errors: dict = field(default_factory=dict)     # (i, j) -> message of a "?" cell
 
 
-def type_grid(system_ref, fixed: dict, plane: dict, nx: int, ny: int, workers: int = 1,
-              drift: str | None = None) -> TypeGrid:
-    ax, ay = plane["x"], plane["y"]
-    xs = ax["min"] + (np.arange(nx) + 0.5) * (ax["max"] - ax["min"]) / nx
-    ys = ay["min"] + (np.arange(ny) + 0.5) * (ay["max"] - ay["min"]) / ny
-    jobs = [(system_ref, fixed, ax["name"], ay["name"], xs, y, drift) for y in ys]
+def type_grid(system_ref, fixed: dict, plane, nx: int, ny: int, workers: int = 1,
+              drift: str | None = None, base_dir: str | None = None) -> TypeGrid:
+    """``system_ref``: a HybridSystem, or a reference that worker processes resolve
+    (with ``base_dir`` on the import path: the run file's folder)."""
+    ax, ay = plane.x, plane.y
+    xs = ax.min + (np.arange(nx) + 0.5) * (ax.max - ax.min) / nx
+    ys = ay.min + (np.arange(ny) + 0.5) * (ay.max - ay.min) / ny
+    jobs = [((system_ref, base_dir), fixed, ax.name, ay.name, xs, y, drift) for y in ys]
     rows = _map(_row, jobs, workers)
     T = np.array([[t for t, _ in row] for row in rows], dtype=object)
     errors = {(i, j): e for j, row in enumerate(rows) for i, (t, e) in enumerate(row) if t == "?"}
@@ -194,16 +197,16 @@ class Discovery:
 class _Plane:
     """The run's plane with what discovery needs to measure and name curves in it."""
 
-    def __init__(self, cfg: dict, system):
-        self.cfg, self.system = cfg, system
-        self.box = cfg["plane"]
-        self.xn, self.yn = self.box["x"]["name"], self.box["y"]["name"]
+    def __init__(self, plane, system):
+        self.system = system
+        self.xn, self.yn = plane.x.name, plane.y.name
+        self.bounds = {ax.name: (ax.min, ax.max) for ax in (plane.x, plane.y)}
         var_x = next(v for v in system.parameters if v.name == self.xn)
         self.period_x = getattr(var_x.domain, "period", None)
         self.ix = system.parameter_names.index(self.xn)
         self.iy = system.parameter_names.index(self.yn)
-        self.wx = self.box["x"]["max"] - self.box["x"]["min"]
-        self.wy = self.box["y"]["max"] - self.box["y"]["min"]
+        self.wx = plane.x.max - plane.x.min
+        self.wy = plane.y.max - plane.y.min
 
     def xy(self, curve: Curve) -> tuple:
         P = curve.params()
@@ -232,20 +235,25 @@ class _Plane:
                    for c in curves)
 
 
-def discover(cfg: dict, system, numerics: Numerics, progress=None, workers: int = 1,
-             on_result=None) -> Discovery:
-    """Find every curve of the plane ``cfg['plane']``; see the module docstring."""
-    d, plane = cfg["discover"], _Plane(cfg, system)
-    ref = cfg.get("system", system)
-    drift = _drift_output(system) if d.get("kind", "sliding") == "zero_drift" else None
-    grid = type_grid(ref, cfg["fixed"], cfg["plane"], *d["grid"], workers=workers, drift=drift)
-    check = (lambda c: check_separation(c, system, cfg["fixed"], plane, drift))  # noqa: E731
-    state = _State(plane, d.get("names", {}), on_result, check)
+def discover(cfg, progress=None, workers: int = 1, on_result=None, done=None) -> Discovery:
+    """Find every curve of the run's plane (a RunConfig with ``discover``); see the
+    module docstring. ``done``: curves a resumed run had finished, {name: (x, y)}."""
+    d, system, plane = cfg.discover, cfg.system, _Plane(cfg.plane, cfg.system)
+    grids = dict(system_ref=cfg.system_ref, fixed=cfg.fixed, plane=cfg.plane, workers=workers,
+                 drift=_drift_output(system) if d.kind == "zero_drift" else None,
+                 base_dir=str(Path(cfg.file).resolve().parent))
+    drift = grids["drift"]
+    grid = type_grid(nx=d.grid[0], ny=d.grid[1], **grids)
+    check = (lambda c: check_separation(c, system, cfg.fixed, plane, drift))  # noqa: E731
+    state = _State(plane, d.names, on_result, check)
+    for name, xy in (done or {}).items():
+        state.used.add(name)
+        state.xys.append(xy)
     for br in brackets(grid, plane.period_x is not None):
         if not crossed(state.xys, br, plane.period_x):
-            _bracket(cfg, system, numerics, plane, br, drift, state, progress)
-    fine = d.get("verify", [2 * d["grid"][0], 2 * d["grid"][1]])
-    verify = type_grid(ref, cfg["fixed"], cfg["plane"], *fine, workers=workers, drift=drift)
+            _bracket(cfg, plane, br, drift, state, progress)
+    fine = d.verify or (2 * d.grid[0], 2 * d.grid[1])
+    verify = type_grid(nx=fine[0], ny=fine[1], **grids)
     periodic = plane.period_x is not None
     missing = [b for b in brackets(verify, periodic) if not crossed(state.xys, b, plane.period_x)]
     missing += brackets(verify, periodic, unknown=True)
@@ -300,27 +308,24 @@ class _State:
                 return name
 
 
-def _bracket(cfg, system, numerics, plane: _Plane, br: Bracket, drift, state: _State,
-             progress) -> None:
+def _bracket(cfg, plane: _Plane, br: Bracket, drift, state: _State, progress) -> None:
     """Walk across one bracket (from the simpler orbit first) and keep what it finds."""
     lo, hi = (br.a[0], br.b[0]) if br.axis == "x" else (br.a[1], br.b[1])
     pad = 0.05 * (hi - lo)
     walks = [(br.a, 1, br.type_a), (br.b, -1, br.type_b)]
+    system, numerics = cfg.system, cfg.numerics
     if drift is None:
         # from the simpler orbit: on the other side the extra segment is the one that
         # vanishes on the curve, a degenerate place to continue from
         walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
-    d = cfg["discover"]
-    bounds = {plane.xn: (plane.box["x"]["min"], plane.box["x"]["max"]),
-              plane.yn: (plane.box["y"]["min"], plane.box["y"]["max"])}
     for (sx, sy), direction, _ in walks:
         state.tried += 1
-        spec = CurveSpec(start=dict(cfg["fixed"], **{plane.xn: float(sx), plane.yn: float(sy)}),
+        spec = CurveSpec(start=dict(cfg.fixed, **{plane.xn: float(sx), plane.yn: float(sy)}),
                          plane=(plane.xn, plane.yn), locate=plane.xn if br.axis == "x" else plane.yn,
                          direction=direction,
                          kind=CurveKind.ZERO_DRIFT if drift else CurveKind.AUTO,
-                         boxes=bounds, locate_box=(lo - pad, hi + pad), output=drift,
-                         max_steps=d.get("max_steps", 400))
+                         boxes=plane.bounds, locate_box=(lo - pad, hi + pad), output=drift,
+                         max_steps=cfg.discover.max_steps or 600)
         try:
             curve = continue_curve(system, spec, numerics, progress)
         except VdbvpError as exc:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import io
+from pathlib import Path
 
 import numpy as np
 
@@ -90,17 +91,23 @@ LAYOUT = ("w[i] holds the BVP unknowns of point i: for each piece (segment; a sp
           "segments/<piece>/times; parameters are in params (columns in its 'columns' attribute).")
 
 
-def write_h5(path, curves: list, system, system_ref: str) -> None:
-    """All curves of a run, one group each; plain float64 datasets with named columns."""
+def append_h5(path, curve, system, system_ref: str) -> None:
+    """Add (or replace) a curve's group in the run's HDF5 file, atomically: the new
+    file is a copy of the old one plus the group, renamed into place."""
+    import shutil
+
     import h5py
-    str_t = h5py.string_dtype()
+    path = Path(path)
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
+        if path.exists():
+            shutil.copyfile(path, tmp)
+        with h5py.File(tmp, "a") as f:
             f.attrs.update(format=FORMAT, system=system_ref, system_name=system.name,
                            parameters=system.parameter_names, states=system.state_names,
                            outputs=list(system.outputs))
-            for curve in curves:
-                _write_curve(f.create_group(curve.name), curve, str_t)
+            if curve.name in f:
+                del f[curve.name]
+            _write_curve(f.create_group(curve.name), curve, h5py.string_dtype())
 
 
 def _write_curve(g, curve, str_t) -> None:
