@@ -245,7 +245,7 @@ def test_a_second_run_into_a_used_folder(capsys, tmp_path):
     assert "holds the results of a previous run (problem one, status complete)" in msg
     assert (out / "stale.csv").exists()
     msg = one_line_error(*cli(capsys, "run", str(run_file), "--out", str(out), "--resume"))
-    assert "--resume is not yet supported" in msg
+    assert "nothing to resume (that run is complete)" in msg
     code, _, err = cli(capsys, "run", str(run_file), "--out", str(out), "--quiet", "--force")
     assert code == 0, err
     assert not (out / "stale.csv").exists()

@@ -58,7 +58,7 @@ def test_fig3_as_typed_objects():
     assert cfg.fixed == {"alpha": 0.456}
     assert isinstance(cfg.collocation, Collocation) and cfg.collocation.ntst == 6
     assert cfg.collocation.adapt is False
-    assert isinstance(cfg.atlas, AtlasOptions) and cfg.atlas.h_max == 0.08
+    assert isinstance(cfg.atlas, AtlasOptions) and cfg.atlas.h_max == 0.02
     assert isinstance(cfg.discover, DiscoverOptions) and cfg.discover.grid == (16, 10)
     assert cfg.discover.names["cs2"] == (5 * math.pi / 3, 0.7179754)
     assert cfg.where(("discover", "names", "cs2")) == \

@@ -56,8 +56,13 @@ def test_interrupt_during_continuation(tmp_path):
 def test_interrupt_during_the_type_grid_with_workers(tmp_path):
     out = tmp_path / "fig3"
     proc = _start("run", "problems/fig3.yaml", "--out", str(out), "--quiet", "--workers", "2")
-    t0 = time.time()
-    took, err = _interrupt(proc, lambda: time.time() - t0 > 2.5)   # imports done, grid running
+    t = []
+
+    def in_grid():                        # run.json says running: the type grid has begun
+        if not t and (_record(out) or {}).get("status") == "running":
+            t.append(time.time())
+        return bool(t) and time.time() - t[0] > 0.5
+    took, err = _interrupt(proc, in_grid)
     assert proc.returncode == 130, err
     assert took < 2.0, took
     rec = _record(out)

@@ -5,8 +5,8 @@ import math
 import numpy as np
 
 from vdbvp.audit import vds_oracle as oracle
-from vdbvp.app.runs import branch_spec, numerics_of
-from vdbvp.app.schema import load_run
+from vdbvp.app.config import load_run
+from vdbvp.app.runs import branch_spec
 from vdbvp.core.curves import Curve, continue_curve, switch_at_vanishing
 from vdbvp.core.results import PointKind, StopReason
 from vdbvp.systems import VDS
@@ -17,8 +17,8 @@ def test_cs1_switches_to_the_stick_free_signature():
     its stick phase vanishes; continued as {I3,I4} with the same condition it becomes the
     E6|E5 boundary (cs4): by the closed form, E6 just below every point, E5 just above."""
     cfg = load_run("docs/examples/fig3-seeded.yaml")
-    numerics = numerics_of(cfg)
-    res = continue_curve(VDS, branch_spec(cfg, cfg["branches"][0]), numerics)
+    numerics = cfg.numerics
+    res = continue_curve(VDS, branch_spec(cfg, cfg.branches[0]), numerics)
     sv = res.branch.specials(PointKind.SV)
     assert sv and all(sp.terminal for sp in sv), res.branch.stops
     out = switch_at_vanishing(res, numerics)
