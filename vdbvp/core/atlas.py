@@ -183,10 +183,13 @@ class Atlas:
         """Locate each crossing between cur and cur + h; a terminal one ends the run."""
         for c in sorted(crossings, key=lambda c: not c.terminal):
             loc = self._locate(cur, h, c)
-            if loc.u is None:                      # nothing converged inside the bracket
+            if loc.status is not LocateStatus.LOCATED:
+                # reported at the last point before it, with its bracket; a terminal one
+                # ends the branch there rather than let it run past
                 specials.append(SpecialPoint(c.kind, len(points) - 1, loc.status,
-                                             abs(loc.value), loc.bracket, c.what, c.terminal,
-                                             c.source))
+                                             abs(loc.value),
+                                             tuple(cur.s + b for b in loc.bracket), c.what,
+                                             c.terminal, c.source))
                 if c.terminal:
                     return Stop(StopReason.LOCATE_FAILED, f"{c.kind.name}: {c.what}")
                 continue

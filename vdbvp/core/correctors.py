@@ -52,6 +52,7 @@ class ArclengthSystem:
         sp = self.JG.sparsity_out(0)
         self._pattern = (np.array(sp.row()), np.array(sp.colind()), (sp.size1(), sp.size2()))
         self._lu = None                      # (key, LU of JG) reused by tangent()
+        self._lu_fresh = False               # made by this step's corrector?
         self.cache = {}                      # per-corrector objects (an IPOPT solver)
 
     def params(self, u_pred: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -65,10 +66,12 @@ class ArclengthSystem:
         row, colind, shape = self._pattern
         return csc_matrix((np.array(self.JG(u, par).nonzeros()), row, colind), shape=shape)
 
-    def factor(self, u: np.ndarray, par: np.ndarray):
+    def factor(self, u: np.ndarray, par: np.ndarray, for_tangent: bool = False):
+        """LU of JG at (u, par); one made by a corrector may serve the next tangent."""
         key = (u.tobytes(), par[self.N:].tobytes())
         if self._lu is None or self._lu[0] != key:
             self._lu = (key, splu(self.jacobian(u, par)))
+        self._lu_fresh = not for_tangent
         return self._lu[1]
 
     def norm(self, v: np.ndarray) -> float:
@@ -84,8 +87,11 @@ class ArclengthSystem:
         rhs = np.zeros(self.N)
         rhs[-1] = 1.0
         try:
-            same = self._lu is not None and self._lu[0][1] == t_prev.tobytes()
-            lu = self._lu[1] if reuse and same else self.factor(u, self.params(u, t_prev))
+            # only an LU this step's corrector made (a chord step away from u) will do
+            same = self._lu_fresh and self._lu[0][1] == t_prev.tobytes()
+            lu = self._lu[1] if reuse and same else self.factor(u, self.params(u, t_prev),
+                                                                for_tangent=True)
+            self._lu_fresh = False
             t = lu.solve(rhs)
         except RuntimeError:              # singular: fall back to a least-squares view
             J = csr_matrix(self.JF(u).sparse())

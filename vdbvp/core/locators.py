@@ -47,7 +47,8 @@ class IllinoisLocator(EventLocator):
 
     def locate(self, correct_at, fn, a, fa, b, ub, fb, tol):
         lo, hi = (a, b) if a < b else (b, a)
-        best = Located(b, ub, fb, LocateStatus.NOT_CONVERGED, (lo, hi))
+        # until a trial inside the bracket converges, nothing is located
+        best = Located(b, ub, fb, LocateStatus.FAILED, (lo, hi))
         side = 0
         for _ in range(self.max_iter):
             if abs(best.value) <= tol:
@@ -63,8 +64,8 @@ class IllinoisLocator(EventLocator):
             fs = fn(us)
             if not np.isfinite(fs):
                 break
-            if abs(fs) <= abs(best.value):
-                best = Located(s, us, fs, best.status, best.bracket)
+            if abs(fs) <= abs(best.value) or best.status is LocateStatus.FAILED:
+                best = Located(s, us, fs, LocateStatus.NOT_CONVERGED, best.bracket)
             if np.sign(fs) == np.sign(fb):
                 b, fb = s, fs
                 if side == -1:

@@ -43,9 +43,10 @@ class LocateStatus(enum.Enum):
     """How well a special point was located; the value says what it means."""
 
     LOCATED = "located: the event function is below locate_tol at the point"
-    NOT_CONVERGED = ("not converged: the best corrected point in the bracket is reported, its "
-                     "event function is above locate_tol; lower h_max or raise locate_tol")
-    FAILED = ("not located: no corrector solve inside the bracket converged; the last point "
+    NOT_CONVERGED = ("not converged: the event function stayed above locate_tol inside the "
+                     "bracket; the point before the event is reported with the bracket and "
+                     "the best residual; lower h_max or raise locate_tol")
+    FAILED = ("not located: no corrector solve inside the bracket converged; the point "
               "before the event is reported with the bracket")
     EXACT = "exact: a start or end point, no location needed"
 
