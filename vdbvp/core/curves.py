@@ -292,9 +292,11 @@ def switch_at_vanishing(curve: Curve, numerics: Numerics = Numerics(), progress=
     if two.problem.splits or cond.kind not in ("crossing_sliding", "switching_sliding",
                                                "zero_drift"):
         return []
-    out = []
-    for end in (curve.branch.points[0], curve.branch.points[-1]):
-        sol = two.solution(end.u)
+    out, br = [], curve.branch
+    for at in (0, len(br.points) - 1):
+        if br.kind_at(at) is not PointKind.SV:
+            continue                      # that end is a box face, a C2, ...: no switch
+        sol = two.solution(br.points[at].u)
         d = int(np.argmin(sol.durations))
         if sol.durations[d] > drop_tol or len(two.problem.signature) < 3:
             continue
