@@ -89,7 +89,8 @@ class BoundKey:
 @dataclass(frozen=True)
 class Active:
     """An active inequality at an optimum: ``multiplier`` >= 0 is the rate at which the
-    objective would improve if the constraint were relaxed (summed over its rows)."""
+    objective would improve if the constraint were relaxed (summed over its rows); a
+    margin held at 0 (a boundary problem) may have either sign, NaN where undefined."""
 
     key: object                 # MarginKey or BoundKey
     multiplier: float
@@ -345,6 +346,7 @@ class _Solved:
     ok: bool
     feasible: bool              # BVP residual and margins within tolerance, converged or not
     message: str = ""
+    equal: frozenset = frozenset()   # rows held at 0 (a boundary problem)
 
 
 class SignatureNLP:
@@ -407,7 +409,7 @@ class SignatureNLP:
             f"{-worst_G:.2g} ({self.rows[j].key})")
         return _Solved(x, np.asarray(sol["lam_g"]).ravel()[self.nF:],
                        np.asarray(sol["lam_x"]).ravel()[self.nw:], status, its, ok, feasible,
-                       message)
+                       message, frozenset(equal))
 
     def reduced_gradient(self, x: np.ndarray) -> np.ndarray:
         """d objective / d free parameters along the BVP's solution family at x."""
@@ -419,14 +421,24 @@ class SignatureNLP:
         return self.box.point(x[self.nw:])
 
     def solution(self, x: np.ndarray) -> BVPSolution:
-        return BVPSolution(self.bvp, x[: self.nw].copy(), np.asarray(self.p_full(x[self.nw:])).ravel())
+        p = np.asarray(self.p_full(x[self.nw:])).ravel()
+        return BVPSolution(self.bvp, x[: self.nw].copy(), p)
 
     def row_times(self, x: np.ndarray) -> np.ndarray:
         """Time on the orbit (modulo the period) of every margin row at x."""
         bvp = self.bvp
         T = bvp.durations(x[: self.nw])
-        starts = float(x[bvp.offsets[0] + bvp.k_phase]) + np.concatenate([[0.0], np.cumsum(T)[:-1]])
+        starts = float(x[bvp.offsets[0] + bvp.k_phase]) + np.concatenate([[0.0],
+                                                                          np.cumsum(T)[:-1]])
         return np.array([(starts[r.piece] + r.tau * T[r.piece]) % bvp.period for r in self.rows])
+
+    def active_rows(self, s: _Solved) -> frozenset:
+        """Rows at 0 with a positive multiplier, and the rows held at 0 (whatever the
+        sign of their multiplier: it says on which side the objective improves)."""
+        G = np.asarray(self.parts(s.x)[2]).ravel()
+        mu, st = -s.lam_g, self.settings
+        return frozenset(j for j in range(len(self.rows))
+                         if j in s.equal or (G[j] < st.active_tol and mu[j] > st.multiplier_tol))
 
     def actives(self, s: _Solved) -> list:
         """Active margins (grouped by MarginKey, multipliers summed) and box faces."""
@@ -434,9 +446,8 @@ class SignatureNLP:
         mu, ts = -s.lam_g, self.row_times(s.x)
         st = self.settings
         groups = {}
-        for j, row in enumerate(self.rows):
-            if G[j] < st.active_tol and mu[j] > st.multiplier_tol:
-                groups.setdefault(row.key, []).append(j)
+        for j in sorted(self.active_rows(s)):
+            groups.setdefault(self.rows[j].key, []).append(j)
         out = []
         for key, js in sorted(groups.items()):
             top = max(js, key=lambda j: mu[j])
@@ -453,13 +464,6 @@ class SignatureNLP:
                                   detail=f"{name} = {b[1] if side == 'hi' else b[0]:g}"))
         return out
 
-    def active_rows(self, s: _Solved) -> frozenset:
-        """Rows of the active margins (not the box): what a boundary problem holds at 0."""
-        G = np.asarray(self.parts(s.x)[2]).ravel()
-        mu = -s.lam_g
-        return frozenset(j for j in range(len(self.rows))
-                         if G[j] < self.settings.active_tol and mu[j] > self.settings.multiplier_tol)
-
 
 # ------------------------------------------------------------------ results
 @dataclass(frozen=True)
@@ -470,10 +474,11 @@ class Check:
     signature: tuple
     orbit_type: str
     error: str = ""
+    agrees: bool = False        # same value (and signature, off a boundary) as the BVP's
 
     def as_json(self) -> dict:
         return {"value": self.value, "signature": list(self.signature),
-                "orbit_type": self.orbit_type, "error": self.error}
+                "orbit_type": self.orbit_type, "agrees": self.agrees, "error": self.error}
 
 
 @dataclass
@@ -539,16 +544,23 @@ def _wrapped(system, box: Box, params: dict) -> dict:
     for v in system.parameters:
         if v.name in box.bounds and box.bounds[v.name] is None:
             lo = box.over[v.name][0]
-            out[v.name] = lo + (params[v.name] - lo) % v.domain.period
+            out[v.name] = lo + v.domain.wrap(params[v.name] - lo)
     return out
 
 
-def simulate_check(system, params: dict, objective: str, options: SimOptions) -> Check:
+CHECK_TOL = 1e-7       # simulator and BVP values of one orbit agree to this
+
+
+def simulate_check(system, opt: "Optimum", options: SimOptions) -> Check:
+    """Simulate at the optimum's parameters; at a boundary either signature may appear."""
     try:
-        orb = periodic_orbit(system, params, options)
-        return Check(orb.output(objective), tuple(orb.cyclic_signature), orb.orbit_type)
+        orb = periodic_orbit(system, opt.parameters, options)
     except VdbvpError as exc:
         return Check(None, (), "failed", str(exc))
+    value, sig = orb.output(opt.objective), tuple(orb.cyclic_signature)
+    agrees = abs(value - opt.value) <= CHECK_TOL and (opt.on_boundary or
+                                                      _same_cycle(sig, opt.signature))
+    return Check(value, sig, orb.orbit_type, agrees=agrees)
 
 
 # ------------------------------------------------------------------ the start
@@ -703,8 +715,7 @@ class _Search:
                       list(nlp.problem.signature), orbit.orbit_type, active, s.status,
                       s.iterations, s.ok, role, orbit, note)
         if s.ok:       # at a stall the orbit is degenerate, and so hard for the simulator
-            opt.simulated = simulate_check(self.system, params, self.box.objective,
-                                           self.settings.simulation)
+            opt.simulated = simulate_check(self.system, opt, self.settings.simulation)
         self.candidates.append(opt)
         return _Found(nlp, s, opt)
 
@@ -805,6 +816,12 @@ class _Search:
                 [c.note for c in self.candidates] + self.failures))
         best = min(done, key=lambda c: self.box.sense.sign * c.value)
         best.true_optimum, best.verdict = self._verdict(best)
+        sim = best.simulated
+        if sim is not None and not sim.agrees:
+            best.true_optimum = False
+            best.verdict = (f"NOT confirmed: the simulator at these parameters finds "
+                            f"{list(sim.signature)} with {best.objective} = {sim.value} "
+                            f"({sim.error or 'another orbit'}); " + best.verdict)
         best.candidates, best.failures = list(self.candidates), list(self.failures)
         return best
 
