@@ -79,6 +79,7 @@ def test_forward_optimum_matches_the_oracle_search(forward, oracle_max):
     ref = oracle.periodic_orbit(EPS, opt.parameters["alpha"], opt.parameters["phi"])
     assert opt.orbit_type == ref["orbit_type"]
     assert opt.true_optimum and opt.simulated.orbit_type == ref["orbit_type"]
+    assert opt.simulated.agrees and abs(opt.simulated.value - opt.value) < 1e-9
 
 
 def test_forward_kkt_against_oracle_derivatives(forward):
@@ -302,6 +303,23 @@ def test_bad_run_file_exits_2_with_one_line(tmp_path):
 
 
 # ------------------------------------------------------------------ the run file
+def test_small_run_file(tmp_path, oracle_max):
+    """The runner on a 2 x 2 grid: run.json's optimum, the grid record and the figure."""
+    from vdbvp.app.runs import run_file
+    path = tmp_path / "opt.yaml"
+    path.write_text(GOOD + "  grid: [2, 2]\n")
+    rec = run_file(path, tmp_path / "out", quiet=True)
+    disk = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert disk["status"] == "complete" and disk["optimum"] == json.loads(json.dumps(
+        rec["optimum"]))
+    assert disk["grid"]["mean_velocity"]["points"] == 4
+    o = disk["optimum"]["maximize"]
+    assert o["value"] == pytest.approx(oracle_max["value"], abs=1e-9) and o["true_optimum"]
+    assert o["start"]["parameters"]["alpha"] == 1.0            # the best grid node
+    png = tmp_path / "out" / disk["figure"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 @pytest.mark.slow
 def test_problem_file(tmp_path, oracle_max):
     """problems/optimize-drift.yaml: both optima in run.json, checked against the oracle's

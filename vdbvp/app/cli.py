@@ -181,6 +181,12 @@ def _summary(rec: dict) -> None:
         print(f"discovery: {len(rec['branches'])} curves from {d['walks_tried']} walks; "
               f"{len(d['regions'])} regions; unexplained type changes on the "
               f"{d['verify'][0]}x{d['verify'][1]} grid: {len(d['unexplained'])}")
+    for sense, o in rec.get("optimum", {}).items():
+        where = ", ".join(f"{k} = {v:.10g}" for k, v in o["parameters"].items())
+        print(f"{sense} {o['objective']}: {o['value']:.10g} at {where}, {o['orbit_type']} "
+              f"{{{', '.join(o['signature'])}}}, IPOPT {o['ipopt']['status']} "
+              f"({o['ipopt']['iterations']} iterations); "
+              + ("a true optimum" if o["true_optimum"] else f"NOT confirmed: {o['verdict']}"))
 
 
 def _cmd_systems(args) -> None:

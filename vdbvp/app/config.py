@@ -84,6 +84,18 @@ class Panel:
 
 
 @dataclass(frozen=True)
+class OptimizeSpec:
+    """An ``optimize`` block: the (sense, output) pairs asked for, the box of the two
+    free parameters, the fixed values, the figure's grid (it also gives the start)."""
+
+    senses: tuple                      # (("maximize", "mean_velocity"), ...)
+    over: dict                         # parameter -> (lo, hi)
+    fixed: dict
+    grid: tuple = (24, 11)
+    start_grid: tuple | None = None
+
+
+@dataclass(frozen=True)
 class RunConfig:
     file: str
     problem: str
@@ -99,6 +111,7 @@ class RunConfig:
     discover: DiscoverOptions | None = None
     orbits: tuple = ()
     panels: tuple = ()
+    optimize: OptimizeSpec | None = None
     doc: Document | None = field(default=None, repr=False, compare=False)
 
     def where(self, key_path=()) -> str:
@@ -195,6 +208,8 @@ class _Builder:
                     self.fail((key,), f"a run with 'orbits' gives each orbit's parameters; "
                               f"remove {key!r} (or the orbits)")
             return RunConfig(**common, orbits=self.orbits())
+        if "optimize" in d:
+            return RunConfig(**common, optimize=self.optimize())
         for key in ("fixed", "plane"):
             if key not in d:
                 self.fail((), f"'{key}' is required (or give orbits)")
@@ -361,6 +376,35 @@ class _Builder:
         return DiscoverOptions(grid, tuple(raw["verify"]) if "verify" in raw else None,
                                int(raw["max_steps"]) if "max_steps" in raw else None,
                                raw.get("kind", "sliding"), names)
+
+    def optimize(self) -> OptimizeSpec:
+        """The optimize block; the box rules are vdbvp.core.optimize.check_box's."""
+        from ..core.optimize import OptimizeError, check_box
+        raw, at = self.data["optimize"], ("optimize",)
+        for key in ("fixed", "plane", "branches", "discover", "panels"):
+            if key in self.data:
+                self.fail((key,), f"an optimize run takes no '{key}' (its block has over "
+                          "and fixed); remove it")
+        senses = tuple((s, raw[s]) for s in ("maximize", "minimize") if s in raw)
+        if not senses:
+            self.fail(at, "give 'maximize: OUTPUT' or 'minimize: OUTPUT' (or both)")
+        if len(raw["over"]) != 2:
+            self.fail(at + ("over",), f"give two parameters (the figure is their plane), "
+                      f"not {len(raw['over'])}")
+        over = {k: tuple(self.number(at + ("over", k, j), x) for j, x in enumerate(v))
+                for k, v in raw["over"].items()}
+        fixed = {k: self.number(at + ("fixed", k), v) for k, v in raw["fixed"].items()}
+        for sense, objective in senses:
+            try:
+                check_box(self.system, objective, sense, over, fixed)
+            except OptimizeError as exc:
+                self.fail(at + exc.where, str(exc))
+        grid = tuple(raw.get("grid", OptimizeSpec.grid))
+        if grid[0] * grid[1] > MAX_GRID_CELLS:
+            self.fail(at + ("grid",), f"{grid[0]} x {grid[1]} = {grid[0] * grid[1]} points is "
+                      f"too many (at most {MAX_GRID_CELLS})")
+        return OptimizeSpec(senses, over, fixed, grid,
+                            tuple(raw["start_grid"]) if "start_grid" in raw else None)
 
     def orbits(self) -> tuple:
         out, seen = [], set()

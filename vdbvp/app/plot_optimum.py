@@ -91,8 +91,8 @@ def _regions(ax, xs, ys, T) -> None:
             cells = np.argwhere(lab == j)
             if len(cells) >= 3:
                 cx, cy = cells.mean(axis=0)
-                ax.text(np.interp(cx, np.arange(len(xs)), xs), np.interp(cy, np.arange(len(ys)), ys),
-                        kind, ha="center", va="center", fontsize=9, color="0.1",
+                x, y = np.interp(cx, np.arange(len(xs)), xs), np.interp(cy, np.arange(len(ys)), ys)
+                ax.text(x, y, kind, ha="center", va="center", fontsize=9, color="0.1",
                         bbox={"boxstyle": "round,pad=0.15", "fc": "w", "ec": "none", "alpha": 0.6})
 
 

@@ -55,6 +55,8 @@ def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1, force: b
     cfg = load_run(path)
     out = check_path(out_dir if out_dir is not None else Path("runs") / cfg.problem)
     with OutputFolder.open(out, force=force, resume=resume) as folder:
+        if cfg.optimize:
+            return _run_optimize(cfg, folder, quiet)
         if cfg.orbits:
             return _run_orbits(cfg, folder)
         if cfg.panels:
@@ -136,6 +138,50 @@ def _run_orbits(cfg: RunConfig, folder: OutputFolder) -> dict:
         plot_orbit_grid(items, folder.file(cfg.problem, ".png"), cfg.title or cfg.problem)
     _guarded(folder, record, work)
     record.update(figure=f"{cfg.problem}.png", wall_time=time.perf_counter() - t0)
+    _status(folder, record, "complete")
+    return record
+
+
+def _run_optimize(cfg: RunConfig, folder: OutputFolder, quiet: bool) -> dict:
+    """Optima of named outputs over two parameters (vdbvp.core.optimize), each started
+    from the best simulated orbit of the figure's grid; the figure: the simulated
+    objective over their plane with the optima marked."""
+    from ..core.optimize import OptimizeSettings, check_box, optimize, scan_grid
+    from .plot_optimum import plot_optimum
+    spec, t0 = cfg.optimize, time.perf_counter()
+    numerics = OptimizeSettings(collocation=cfg.collocation, **(
+        {"start_grid": spec.start_grid} if spec.start_grid else {}))
+    record = {**_header(cfg), "optimize": {"over": spec.over, "fixed": spec.fixed,
+                                           **dict(spec.senses)},
+              "collocation": numerics.collocation.__dict__}
+    _status(folder, record, "running")
+    bar = _progress(quiet)
+
+    def work():
+        scans, optima = {}, {}
+        for sense, objective in spec.senses:
+            box = check_box(cfg.system, objective, sense, spec.over, spec.fixed)
+            if objective not in scans:
+                bar.set_description(f"grid of {objective}")
+                scans[objective] = scan_grid(cfg.system, box, spec.grid, numerics.simulation,
+                                             progress=bar.update)
+            bar.set_description(sense)
+            optima[sense] = optimize(cfg.system, objective, sense, spec.over, spec.fixed,
+                                     start=scans[objective], numerics=numerics)
+        bar.close()
+        scan = scans[spec.senses[0][1]]
+        periodic = {v.name: v.domain.period for v in cfg.system.parameters
+                    if v.name in spec.over and box.bounds[v.name] is None}
+        plot_optimum(scan, {s: o for s, o in optima.items() if o.objective == scan.objective},
+                     folder.file(cfg.problem, ".png"), cfg.title or cfg.problem, periodic)
+        return scans, optima
+    try:
+        scans, optima = _guarded(folder, record, work)
+    finally:
+        bar.close()
+    record.update(grid={o: s.as_json() for o, s in scans.items()},
+                  optimum={s: o.as_json() for s, o in optima.items()},
+                  figure=f"{cfg.problem}.png", wall_time=time.perf_counter() - t0)
     _status(folder, record, "complete")
     return record
 

@@ -322,6 +322,13 @@ def run_schema(parameters) -> dict:
                                "kind": {"enum": ["sliding", "zero_drift"]},
                                "names": {"type": "object", "maxProperties": 100,
                                          "additionalProperties": _PAIR}}}
+    # optimize: {maximize|minimize: output, over: {name: [lo, hi]}, fixed, grid}; see
+    # docs/optimize.md and vdbvp.app.config.OptimizeSpec
+    optimize = {"type": "object", "additionalProperties": False, "required": ["over", "fixed"],
+                "properties": {"maximize": {"type": "string"}, "minimize": {"type": "string"},
+                               "over": {**_params(names, _PAIR), "minProperties": 1},
+                               "fixed": _params(names, NUMBER),
+                               "grid": _SIZE(200), "start_grid": _SIZE(50)}}
     return {"type": "object", "additionalProperties": False, "required": ["problem"],
             "properties": {
                 "problem": _NAME, "title": _TITLE, "system": {"type": "string"},
@@ -332,7 +339,7 @@ def run_schema(parameters) -> dict:
                 "branches": {"type": "array", "minItems": 1, "maxItems": 100, "items": branch},
                 "orbits": {"type": "array", "minItems": 1, "maxItems": 50, "items": orbit},
                 "panels": {"type": "array", "minItems": 1, "maxItems": 12, "items": panel},
-                "discover": discover}}
+                "discover": discover, "optimize": optimize}}
 
 
 def validate(doc: Document, schema: dict) -> None:
