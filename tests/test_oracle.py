@@ -5,8 +5,6 @@ conditions, periodicity), against independent numerics (finite differences,
 quad, solve_ivp, extended-precision Newton) and against the phi -> phi + pi
 symmetry of the system.
 """
-import os
-import sys
 
 import numpy as np
 import pytest

@@ -2,13 +2,12 @@
 
 import math
 
-import numpy as np
 
 from vdbvp.audit import vds_oracle as oracle
 from vdbvp.app.config import load_run
 from vdbvp.app.runs import branch_spec
 from vdbvp.core.curves import Curve, continue_curve, switch_at_vanishing
-from vdbvp.core.results import PointKind, StopReason
+from vdbvp.core.results import PointKind
 from vdbvp.systems import VDS
 
 

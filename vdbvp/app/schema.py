@@ -364,10 +364,3 @@ def validate(doc: Document, schema: dict) -> None:
     else:
         msg = e.message if len(e.message) <= 300 else e.message[:300] + " ..."
     doc.fail(p, msg)
-
-
-def load_run(path: str | Path) -> dict:
-    """The checked run file as the dict the runner reads today (``_file``, ``_lines``).
-    New code uses :func:`vdbvp.app.config.load_run`, which returns a RunConfig."""
-    from .config import load_run as load_config     # config builds on this module
-    return load_config(path).legacy()

@@ -8,7 +8,6 @@ no code with the solvers) and a verdict. Run files run in parallel processes.
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import math
 import time

@@ -14,10 +14,8 @@ from __future__ import annotations
 from ..app.provenance import machine
 
 import argparse
-import json
 import math
 import os
-import platform
 import resource
 import subprocess
 import sys

@@ -286,7 +286,7 @@ class NodeMargins:
 
     def _boundary_exprs(self, k, trip, y_end):
         sysm, prob = self.sysm, self.bvp.problem
-        y, p = sysm.y, sysm.p
+        y = sysm.y
         tr = sysm.transitions[(trip.mode, trip.event)]
         rate = ca.jtimes(sysm.events[trip.event], y, sysm.modes[trip.mode])
         o_rate = self._put(tr.direction * ca.substitute(rate, y, y_end))

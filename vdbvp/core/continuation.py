@@ -19,7 +19,7 @@ from .admissibility import MarginKey, NodeMargins, point_kind
 from .atlas import Atlas, AtlasOptions, Manifold, Monitor
 from .bvp import BVPSolution, SignatureProblem, discretize
 from .collocation import Collocation
-from .conditions import Condition, View
+from .conditions import View
 from .model import Periodic
 from .results import Branch, Point, PointKind
 

@@ -287,7 +287,7 @@ def _inside_rows(bvp):
 def _boundary_rows(bvp, w0, p0):
     """TRANSVERSAL and GUARD rows at the physical end of each piece."""
     sysm, prob = bvp.system, bvp.problem
-    y, p = sysm.y, sysm.p
+    y = sysm.y
     for i, (trip, lab, split) in enumerate(prob.pieces):
         if split or _is_wrap(sysm, trip):
             continue
