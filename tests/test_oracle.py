@@ -11,7 +11,9 @@ import sys
 import numpy as np
 import pytest
 from scipy.integrate import quad, solve_ivp
+from scipy.optimize import brentq
 
+from conftest import draw_by_type
 from vdbvp.audit import vds_oracle as oracle
 
 TWO_PI = 2 * np.pi
@@ -27,7 +29,13 @@ PAPER_POINTS = [  # (eps, phi, expected type)
 _rng = np.random.default_rng(20180101)
 RANDOM_POINTS = [(float(_rng.uniform(0.05, 0.98)), float(_rng.uniform(0, 1)),
                   float(_rng.uniform(0, TWO_PI))) for _ in range(12)]
-ALL_POINTS = [(e, ALPHA, ph) for e, ph, _ in PAPER_POINTS] + RANDOM_POINTS
+ORACLE_EPS_RANGE = {"E1": (0.6, 0.98), "E2": (0.6, 0.98), "E3": (0.6, 0.98),
+                    "E4": (0.3, 0.9), "E5": (0.3, 0.9), "E6": (0.02, 0.45)}
+BY_TYPE = draw_by_type(20260101, 3, ORACLE_EPS_RANGE, 5000)
+TYPED_POINTS = [pytest.param(p[:3], id=f"{t}-{k}") for t, ps in sorted(BY_TYPE.items())
+                for k, p in enumerate(ps)]
+ALL_POINTS = ([(e, ALPHA, ph) for e, ph, _ in PAPER_POINTS] + RANDOM_POINTS
+              + [p[:3] for t in sorted(BY_TYPE) for p in BY_TYPE[t]])
 _cache = {}
 # quad reports round-off when asked for ~1e-14; the assertions carry the real tolerance
 pytestmark = pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarning")
@@ -233,45 +241,94 @@ def test_extended_precision(eps, phi, expected):
 
 
 # --------------------------------------------------------------------------
-# independent brute-force simulation from rest (solve_ivp with events)
+# independent brute-force integration (solve_ivp with events)
 # --------------------------------------------------------------------------
-def _simulate(eps, alpha, phi, t_end):
-    """x(t_end) - x(t_end - 2 pi) of the trajectory starting at rest at t = 0."""
-    fn = lambda t: 1 + alpha * np.sin(t + phi)
-    ev_f = lambda t, y: np.sin(t) - eps * fn(t)
-    ev_b = lambda t, y: np.sin(t) + eps * fn(t)
-    ev_v = lambda t, y: y[0]
+def _integrate(eps, alpha, phi, mode, v, t, t_end):
+    """Integrate eqs. 11-13 from (mode, v, t) to t_end by DOP853 with event location.
+
+    Returns (events [(time, new mode)], mode and v at t_end, displacement)."""
+    fn = lambda t: 1 + alpha * np.sin(t + phi)                      # noqa: E731
+    ev_f = lambda t, y: np.sin(t) - eps * fn(t)                     # noqa: E731
+    ev_b = lambda t, y: np.sin(t) + eps * fn(t)                     # noqa: E731
+    ev_v = lambda t, y: y[0]                                        # noqa: E731
     for e in (ev_f, ev_b, ev_v):
         e.terminal = True
-    mode, t, y, x_marks = "stick", 0.0, np.zeros(2), {}
-    marks = [t_end - TWO_PI, t_end]
+    y, events = np.array([v, 0.0]), []
     while t < t_end - 1e-12:
-        nxt_mark = min(m for m in marks if m > t + 1e-12)
         if mode == "stick":
             ev_f.direction, ev_b.direction = 1, -1
-            rhs, events = (lambda t, y: [0.0, 0.0]), [ev_f, ev_b]
+            rhs, evs = (lambda t, y: [0.0, 0.0]), [ev_f, ev_b]
         else:
-            ev_v.direction = -1 if mode == "forward" else 1
             s = -1 if mode == "forward" else 1
-            rhs, events = (lambda t, y, s=s: [np.sin(t) + s * eps * fn(t), y[0]]), [ev_v]
-        sol = solve_ivp(rhs, (t, nxt_mark), y, method="DOP853", rtol=1e-12, atol=1e-13,
-                        max_step=0.05, events=events)
+            ev_v.direction = s
+            rhs, evs = (lambda t, y, s=s: [np.sin(t) + s * eps * fn(t), y[0]]), [ev_v]
+        # leaving v = 0, the start is a zero of ev_v that solve_ivp does not count
+        sol = solve_ivp(rhs, (t, t_end), y, method="DOP853", rtol=1e-12, atol=1e-13,
+                        max_step=0.1, events=evs)
         t, y = sol.t[-1], sol.y[:, -1].copy()
-        if sol.status == 1:       # an event
+        if sol.status == 1:                       # an event: choose the next mode (eq. 12)
             y[0] = 0.0
             if mode == "stick":
                 mode = "forward" if len(sol.t_events[0]) else "backward"
             else:
                 mode = "forward" if ev_f(t, y) > 0 else "backward" if ev_b(t, y) < 0 else "stick"
-        else:
-            x_marks[nxt_mark] = y[1]
-    return (x_marks[t_end] - x_marks[t_end - TWO_PI]) / TWO_PI
+            events.append((t, mode))
+    return events, mode, y[0], y[1]
+
+
+def _oracle_events(orb):
+    """The oracle's switches as (time, mode after it)."""
+    return [(a, m) for m, a, _ in orb["segments"][1:]]
+
+
+@pytest.mark.parametrize("point", TYPED_POINTS)
+def test_one_period_against_solve_ivp(point):
+    """From the oracle's state at t = 0, a tight DOP853 integration over one period
+    meets the same events at the same times and comes back to the same state."""
+    orb = orbit(*point)
+    events, mode, v_end, x_end = _integrate(*point, orb["segments"][0][0], orb["v0"], 0.0,
+                                            TWO_PI)
+    ref = _oracle_events(orb)
+    assert [m for _, m in events] == [m for _, m in ref]
+    np.testing.assert_allclose([t for t, _ in events], [t for t, _ in ref], atol=1e-9)
+    assert mode == orb["segments"][-1][0]
+    assert v_end == pytest.approx(orb["v0"], abs=1e-9)
+    assert x_end / TWO_PI == pytest.approx(orb["mean_velocity"], abs=1e-10)
+
+
+def _from_rest(eps, alpha, phi, max_periods=40):
+    """Period by period from rest until the mean velocity settles; the last period's
+    events (mod 2 pi) and mean velocity."""
+    mode, v, last = "stick", 0.0, None
+    for k in range(max_periods):
+        events, mode, v, x = _integrate(eps, alpha, phi, mode, v, k * TWO_PI, (k + 1) * TWO_PI)
+        mean = x / TWO_PI
+        if last is not None and abs(mean - last) < 1e-11:
+            break
+        last = mean
+    return [(t - k * TWO_PI, m) for t, m in events], mean
 
 
 @pytest.mark.parametrize("eps,phi,expected", PAPER_POINTS)
 def test_brute_force_from_rest(eps, phi, expected):
-    mean = _simulate(eps, ALPHA, phi, 30 * TWO_PI)   # E6 contracts only by ~0.32 per period
-    assert mean == pytest.approx(orbit(eps, ALPHA, phi)["mean_velocity"], abs=1e-7)
+    """Started at rest, the integration settles on the oracle's orbit: the dynamics
+    reach it (the oracle's from-rest and stick-free shortcuts pick the right one)."""
+    events, mean = _from_rest(eps, ALPHA, phi)
+    ref = _oracle_events(orbit(eps, ALPHA, phi))
+    assert [m for _, m in events] == [m for _, m in ref]
+    np.testing.assert_allclose([t for t, _ in events], [t for t, _ in ref], atol=1e-8)
+    assert mean == pytest.approx(orbit(eps, ALPHA, phi)["mean_velocity"], abs=1e-9)
+
+
+@pytest.mark.parametrize("point", [p for p in TYPED_POINTS if p.id.endswith("-0")])
+def test_the_periodic_orbit_is_unique(point):
+    """The oracle's shortcut: a stick-free periodic orbit exists exactly where no stick
+    orbit is reached from rest within MAX_PERIODS (both searched in full here)."""
+    p = tuple(float(x) for x in point)
+    stick = oracle._periodic_stick_exit(p, oracle.MAX_PERIODS)
+    free = oracle._stick_free_window(p)
+    assert (stick is None) == (free is not None)
+    assert (free is not None) == (orbit(*p)["orbit_type"] == "E6")
 
 
 # --------------------------------------------------------------------------
@@ -290,3 +347,107 @@ def test_phi_plus_pi_symmetry(point):
     assert len(shifted) == len(o2["switch_times"])
     d = np.remainder(shifted - np.array(o2["switch_times"]) + np.pi, TWO_PI) - np.pi
     assert np.max(np.abs(d)) < 1e-13
+
+
+# --------------------------------------------------------------------------
+# the paper's notation and the margins
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("eps,phi,printed", [
+    (0.6, 2 * np.pi / 3, ["I1", "I3", "I4", "I5"]),      # Fig. 2 / 4(d)
+    (0.8, np.pi, ["I1", "I3", "I5"]), (0.8, 0.0, ["I4", "I2", "I7"]),
+    (0.8, 2 * np.pi / 3, ["I1", "I3", "I2", "I4", "I5"]), (0.2, 2 * np.pi / 3, ["I4", "I3", "I7"]),
+    (0.6, 5 * np.pi / 3, ["I4", "I3", "I2", "I7"])])     # 4(e): the paper prints I1 for I2
+def test_triplets_are_the_papers(eps, phi, printed):
+    assert oracle.triplets(orbit(eps, ALPHA, phi)) == printed
+
+
+@pytest.mark.parametrize("point", ALL_POINTS)
+def test_margins_decide_the_orbit(point):
+    """The sign of each slip-end margin is the choice the orbit makes there; the
+    closed-form extrema of h_f, h_b are those of a dense sample."""
+    orb = orbit(*point)
+    ms = oracle.margins(*point, orbit=orb)
+    ends = [m for m in ms if m.kind in ("crossing_sliding", "switching_sliding")]
+    nxt = {a: m for m, a, _ in orb["segments"][1:]}
+    for m in ends:
+        after = nxt[m.time]
+        if m.what.startswith("h_b"):          # after a forward slip
+            assert after == ("stick" if m.value > 0 else "backward")
+        else:
+            assert after == ("stick" if m.value < 0 else "forward")
+    assert ms[-1].kind == "zero_drift" and ms[-1].value == orb["mean_velocity"]
+    t = np.linspace(0, TWO_PI, 200001)
+    tf, mf = oracle.switching_extremum("f", *point)
+    tb, mb = oracle.switching_extremum("b", *point)
+    assert mf == pytest.approx(np.max(oracle.h_f(t, *point)), abs=1e-9)
+    assert mb == pytest.approx(np.min(oracle.h_b(t, *point)), abs=1e-9)
+    assert float(oracle.h_f(tf, *point)) == pytest.approx(mf, abs=1e-15)
+    assert float(oracle.h_b(tb, *point)) == pytest.approx(mb, abs=1e-15)
+
+
+# --------------------------------------------------------------------------
+# exactly on a bifurcation curve: the weak spot of event-driven solutions
+# --------------------------------------------------------------------------
+BOUNDARIES = [   # (curve, alpha, phi, eps bracket, kind of the margin that vanishes)
+    ("cs1 E4|E3", ALPHA, 2 * np.pi / 3, (0.70, 0.75), "crossing_sliding"),
+    ("cs3 E6|E4", ALPHA, 2 * np.pi / 3, (0.30, 0.45), "crossing_sliding"),
+    ("ad1 E1|E3", ALPHA, np.pi, (0.60, 0.75), "adding_sliding"),
+    ("ss1 E1|E4", 0.93, 2 * np.pi / 3, (0.87, 0.91), "switching_sliding"),
+]
+BOUNDARIES += [(f"mirror of {c}", a, ph + np.pi, br, k) for c, a, ph, br, k in BOUNDARIES]
+
+
+@pytest.mark.parametrize("curve,alpha,phi,bracket,kind", BOUNDARIES)
+def test_exactly_on_a_boundary(curve, alpha, phi, bracket, kind):
+    """Bisect the type change down to adjacent floats in eps: the oracle answers at
+    every point on the way (events at |h| ~ 1e-16, tangencies, zero-length phases),
+    both sides keep their types, and the margin of the curve's kind vanishes."""
+    def typ(e):
+        return oracle.periodic_orbit(e, alpha, phi)["orbit_type"]
+    a, b = bracket
+    ta, tb = typ(a), typ(b)
+    assert ta != tb
+    while True:
+        m = 0.5 * (a + b)
+        if m in (a, b):
+            break
+        a, b = (m, b) if typ(m) == ta else (a, m)
+    assert (typ(a), typ(b)) == (ta, tb) and b - a <= 2 * np.spacing(a)
+    for e in (a, b):   # phases shorter than SEAM_TOL = 1e-12 are absorbed: |m| ~ 1e-12
+        small = min(oracle.margins(e, alpha, phi), key=lambda m: abs(m.value))
+        assert small.kind == kind and abs(small.value) < 1e-11, small
+
+
+def test_exactly_on_a_zero_drift_curve():
+    def v(ph):
+        return oracle.periodic_orbit(0.4271, ALPHA, ph)["mean_velocity"]
+    ph = brentq(v, 1.0, 1.3, xtol=1e-15)
+    small = min(oracle.margins(0.4271, ALPHA, ph), key=lambda m: abs(m.value))
+    assert small.kind == "zero_drift" and abs(small.value) < 1e-12
+
+
+_rng_cols = np.random.default_rng(7)
+RANDOM_COLUMNS = [(float(_rng_cols.uniform(0.05, 1)), float(_rng_cols.uniform(0, TWO_PI)))
+                  for _ in range(4)]
+
+
+@pytest.mark.parametrize("alpha,phi", RANDOM_COLUMNS)
+def test_every_type_change_of_a_random_column(alpha, phi):
+    """Along eps at a random (alpha, phi), every type change on a 12-point scan,
+    bisected to adjacent floats, has a vanishing margin on both sides."""
+    def typ(e):
+        return oracle.periodic_orbit(e, alpha, phi)["orbit_type"]
+    es = np.linspace(0.02, 0.98, 12)
+    ts = [typ(e) for e in es]
+    changes = 0
+    for a, b, ta, tb in zip(es, es[1:], ts, ts[1:]):
+        if ta == tb:
+            continue
+        changes += 1
+        while 0.5 * (a + b) not in (a, b):
+            m = 0.5 * (a + b)
+            a, b = (m, b) if typ(m) == ta else (a, m)
+        for e in (a, b):
+            small = min(oracle.margins(e, alpha, phi), key=lambda m: abs(m.value))
+            assert abs(small.value) < 1e-11 and small.kind != "zero_drift", (e, small)
+    assert changes > 0

@@ -86,16 +86,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _cmd_reproduce(args) -> None:
+def _cmd_reproduce(args) -> int:
     from pathlib import Path
 
-    from ..audit.reproduce import reproduce
+    from ..audit.claims import Verdict
+    from ..audit.reproduce import reproduce, summary
     res = reproduce(Path(args.out), args.workers, Path(args.report) if args.report else None)
-    rows = res["claims"]
-    for r in rows:
-        print(f"{r['verdict']:15s} {r['claim']}: paper {r['paper']}, ours {r['ours']}")
-    print(f"{len(rows)} claims; wrote {args.out}/reproduction.md in "
-          f"{res['times']['_total']:.1f} s with {args.workers} worker(s)")
+    for r in res.claims:
+        print(f"{r.verdict.value:18s} {r.claim}: paper {r.paper}, ours {r.ours}")
+    print(f"{summary(res.claims)}; wrote {args.out}/reproduction.md in "
+          f"{res.times['_total']:.1f} s with {args.workers} worker(s)")
+    bad = sum(r.verdict is Verdict.CHECK_DISAGREES for r in res.claims)
+    if bad:   # the table is written; the exit status says that it is not all confirmed
+        print(f"vdbvp: {bad} claim(s) where the independent check disagrees with ours",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def _cmd_run(args) -> None:
@@ -155,14 +161,14 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        args.func(args)
+        rc = args.func(args)
     except VdbvpError as exc:
         print(f"vdbvp: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vdbvp: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return rc if isinstance(rc, int) else 0
 
 
 if __name__ == "__main__":

@@ -19,7 +19,10 @@ DELTA = 1e-5              # a slip leaving v = 0 is searched from t0 + DELTA
 XTOL, RTOL = 1e-15, 4.0 * np.finfo(float).eps
 CHUNK = 1024              # grid points evaluated at a time
 REPEAT_TOL = 1e-13        # stick exits mod 2*pi considered equal
+ZERO_TOL = 1e-13          # |h| at an event below which the slope of h decides the mode
+SEAM_TOL = 1e-12          # an event this close to the end of a window ends the window
 MAX_PERIODS = 100         # periods followed from rest before giving up on a stick orbit
+QUICK_PERIODS = 8         # periods from rest tried before looking for a stick-free orbit
 MODES = ("stick", "forward", "backward")
 _FRICTION_SIGN = {"forward": -1.0, "backward": 1.0}   # sign of eps*f_n in dv/dt
 _V_SIGN = {"forward": 1.0, "backward": -1.0}          # sign of v during the slip
@@ -89,7 +92,8 @@ def _first_zero(g, lo, hi):
     every function used here, so between grid points g can dip below its
     sampled values by at most ~h^2/4; grid-local minima lower than that are
     refined by a bounded minimisation, so a pair of close roots (touching
-    zero between two samples) is not missed.
+    zero between two samples) is not missed; a touch no deeper than ZERO_TOL
+    (a tangency on a bifurcation curve, decided by rounding) is not a zero.
     """
     n = max(int(np.ceil((hi - lo) / DT)), 2)
     h = (hi - lo) / n
@@ -102,57 +106,98 @@ def _first_zero(g, lo, hi):
             raise RuntimeError(f"search start has wrong sign: g({lo!r}) = {gs[0]!r}")
         neg = np.flatnonzero(gs <= 0)
         stop = neg[0] if neg.size else len(ts)
-        for j in range(1, min(stop, len(ts) - 1)):
-            if gs[j] < dip and gs[j] <= gs[j - 1] and gs[j] <= gs[j + 1]:
-                res = minimize_scalar(g, bounds=(ts[j - 1], ts[j + 1]), method="bounded",
-                                      options={"xatol": 1e-14})
-                if res.fun <= 0:
-                    return float(res.x if res.fun == 0 else
-                                 brentq(g, ts[j - 1], res.x, xtol=XTOL, rtol=RTOL))
+        j = np.arange(1, min(stop, len(ts) - 1))
+        dips = j[(gs[j] < dip) & (gs[j] <= gs[j - 1]) & (gs[j] <= gs[j + 1])]
+        for j in dips:                               # in time order
+            res = minimize_scalar(g, bounds=(ts[j - 1], ts[j + 1]), method="bounded",
+                                  options={"xatol": 1e-14})
+            if res.fun < -ZERO_TOL:                  # a touch within rounding is no zero
+                return float(brentq(g, ts[j - 1], res.x, xtol=XTOL, rtol=RTOL))
         if neg.size:
             i = neg[0]
             return float(ts[i] if gs[i] == 0 else brentq(g, ts[i - 1], ts[i], xtol=XTOL, rtol=RTOL))
     return None
 
 
+def _mode_at_rest(t, p):
+    """The mode that follows v = 0 at time t (eq. 12): forward slip if h_f > 0,
+    backward if h_b < 0, else stick. Where |h| <= ZERO_TOL (an event on a
+    bifurcation curve, where rounding decides the sign), its slope decides."""
+    hf, hb = float(h_f(t, *p)), float(h_b(t, *p))
+    if hf > ZERO_TOL or (hf >= -ZERO_TOL and _dh("f", t, *p) > 0):
+        return "forward"
+    if hb < -ZERO_TOL or (hb <= ZERO_TOL and _dh("b", t, *p) < 0):
+        return "backward"
+    return "stick"
+
+
+def _stick_end(t0, p):
+    """(end time, next mode) of a stick that starts at t0; (inf, None) if it never ends."""
+    hi = t0 + TWO_PI + 0.1          # h_f and h_b are 2*pi periodic
+    ends = []
+    for g, nxt in ((lambda t: -h_f(t, *p), "forward"), (lambda t: h_b(t, *p), "backward")):
+        # a stick that starts on h = 0 (moving away from it, see _mode_at_rest) is
+        # searched from t0 + DELTA, so that rounding at t0 cannot end it at once
+        lo = t0 if float(g(t0)) > ZERO_TOL else t0 + DELTA
+        t1 = _first_zero(g, lo, hi)
+        if t1 is not None:
+            ends.append((t1, nxt))
+    return min(ends) if ends else (np.inf, None)
+
+
+def _short_slip_end(mode, g, t0, t1, p):
+    """End of a slip from rest at t0 that is over before t1 = t0 + DELTA (near a
+    tangential stick exit, or a reversal on a switching-sliding curve).
+
+    Where the slip rises above rounding, its end is bracketed after its peak. A slip
+    too shallow for that (|v| < 1e-16: its start acceleration a = s*dv/dt is ~1e-8)
+    ends at the zero of its Taylor model a*tau + a'*tau^2/2. A slip with a <= 0 has
+    zero length and goes back to stick.
+    """
+    res = minimize_scalar(lambda t: -g(t), bounds=(t0, t1), method="bounded",
+                          options={"xatol": 1e-14})
+    if -res.fun > 0:
+        t_end = float(brentq(g, res.x, t1, xtol=XTOL, rtol=RTOL))
+        return t_end, _mode_at_rest(t_end, p)
+    which = "f" if mode == "forward" else "b"
+    s = _V_SIGN[mode]
+    a = s * float((h_f if which == "f" else h_b)(t0, *p))
+    da = s * _dh(which, t0, *p)
+    if a > 0 and da < 0:
+        t_end = t0 - 2.0 * a / da
+        return t_end, _mode_at_rest(t_end, p)
+    return t0, "stick"
+
+
 def _phase_end(mode, v0, t0, p):
     """(end time, next mode) of the phase (mode, v0, t0); (inf, None) if it never ends."""
     eps, alpha, phi = p
     if mode == "stick":
-        # first up-crossing of h_f or down-crossing of h_b; both are 2*pi periodic
-        hi = t0 + TWO_PI + 0.1
-        tf = _first_zero(lambda t: -h_f(t, *p), t0, hi)
-        tb = _first_zero(lambda t: h_b(t, *p), t0, hi)
-        if tf is None and tb is None:
-            return np.inf, None
-        if tb is None or (tf is not None and tf <= tb):
-            return tf, "forward"
-        return tb, "backward"
+        return _stick_end(t0, p)
     s = _V_SIGN[mode]
+    g = lambda t: s * velocity(mode, v0, t0, t, *p)   # noqa: E731
     # |cos t0 - cos t| <= 2 and the friction drifts v back to 0 at rate >= eps on average
     hi = t0 + (abs(v0) + 2.0 + 2.0 * eps * alpha) / eps + 1.0
     # leaving v = 0 (stick exit or direct crossing) the start itself is a zero: skip it
     lo = t0 + DELTA if v0 == 0.0 else t0
-    t1 = _first_zero(lambda t: s * velocity(mode, v0, t0, t, *p), lo, hi)
+    if v0 == 0.0 and not float(g(lo)) > 0:
+        return _short_slip_end(mode, g, t0, lo, p)
+    t1 = _first_zero(g, lo, hi)
     if t1 is None:
         raise RuntimeError("slip does not end within its a-priori bound")
-    if h_f(t1, *p) > 0:
-        return t1, "forward"
-    if h_b(t1, *p) < 0:
-        return t1, "backward"
-    return t1, "stick"
+    return t1, _mode_at_rest(t1, p)
 
 
 def _trajectory(mode, v0, t0, t_end, p):
     """Phases (mode, v_start, t_start, t_stop) from (mode, v0, t0) up to t_end.
 
-    An event within 1e-12 of t_end is taken to be t_end itself (needed when
+    An event within SEAM_TOL of t_end is taken to be t_end itself (needed when
     t_end is a stick exit of a periodic orbit, computed once more).
     """
     segs = []
     while True:
         t1, nxt = _phase_end(mode, v0, t0, p)
-        if t1 >= t_end - 1e-12:
+        if t1 >= t_end - SEAM_TOL:
             segs.append((mode, v0, t0, t_end))
             return segs, t1
         segs.append((mode, v0, t0, t1))
@@ -164,17 +209,17 @@ def _start_mode(v0):
     return "forward" if v0 > 0 else "backward" if v0 < 0 else "stick"
 
 
-def _periodic_stick_exit(p):
+def _periodic_stick_exit(p, max_periods):
     """Follow the dynamics from rest at t = 0 until a stick exit repeats mod 2*pi.
 
     Returns (tau, mode) of the exit in [0, 2*pi), "rest" if the system never
-    leaves stick, or None if no exit repeats within MAX_PERIODS periods.
+    leaves stick, or None if no exit repeats within ``max_periods`` periods.
     Times are kept reduced mod 2*pi (the forcing is 2*pi periodic) so that
     they stay accurate; `k` counts the periods.
     """
     mode, t, k = "stick", 0.0, 0
     exits = []                                    # (k, tau, mode after exit)
-    while k < MAX_PERIODS:
+    while k < max_periods:
         t1, nxt = _phase_end(mode, 0.0, t, p)
         if nxt is None:
             return "rest"
@@ -206,30 +251,61 @@ def _cyclic_modes(modes):
     return min(rots, key=lambda r: [order[m] for m in r])   # e.g. E3 -> S,F,S,B not S,B,S,F
 
 
+def _stick_free_window(p):
+    """One period [0, 2*pi] of the stick-free periodic orbit; None if there is none.
+
+    The fixed point v* of the period map P(v0) = v(2*pi) is bracketed:
+    P(v0) - v0 is -2*pi*eps (> 0: +2*pi*eps) for v0 >= V (<= -V).
+    """
+    def gap(v0):
+        segs, _ = _trajectory(_start_mode(v0), v0, 0.0, TWO_PI, p)
+        m, v, a, _ = segs[-1]
+        return float(velocity(m, v, a, TWO_PI, *p)) - v0
+    big = 3.0 + p[0] * (TWO_PI + 2.0)
+    v_star = brentq(gap, -big, big, xtol=XTOL, rtol=RTOL)
+    window, _ = _trajectory(_start_mode(v_star), v_star, 0.0, TWO_PI, p)
+    return None if any(m == "stick" for m, *_ in window) else window
+
+
+def _window(p):
+    """One period of the periodic orbit as phases (mode, v_start, t_start, t_stop).
+
+    The periodic orbit is unique: P(v0) - v0 is continuous and non-increasing, and
+    strictly decreasing wherever it vanishes (a stick phase gives P' = 0, each
+    reversal through v = 0 multiplies P' by a ratio of accelerations in (0, 1), and
+    without any v = 0 event P(v0) - v0 = -+2*pi*eps). So a stick-free orbit, once
+    found, is the orbit that the dynamics from rest would reach; trying it after a
+    few periods saves following a slowly contracting slip for MAX_PERIODS periods.
+    Returns "rest" if the system never leaves stick.
+    """
+    found = _periodic_stick_exit(p, QUICK_PERIODS)
+    if found is None:
+        window = _stick_free_window(p)
+        if window is not None:
+            return window
+        found = _periodic_stick_exit(p, MAX_PERIODS)
+        if found is None:
+            raise RuntimeError(f"no periodic orbit found at {p} within {MAX_PERIODS} periods")
+    if found == "rest":
+        return "rest"
+    # one period from the stick exit tau; it ends at the next exit tau + 2*pi
+    tau, mode = found
+    window, t_last = _trajectory(mode, 0.0, tau, tau + TWO_PI, p)
+    # the next exit is at tau + 2*pi; a slip that ends there (on a crossing-sliding
+    # curve) closes the orbit with a stick of zero length, or one of up to SEAM_TOL
+    # that _trajectory absorbed
+    if abs(t_last - (tau + TWO_PI)) > 2 * SEAM_TOL:
+        raise RuntimeError("stick orbit does not close after one period")
+    return window
+
+
 def periodic_orbit(eps, alpha, phi):
     """The 2*pi periodic orbit, read off on [0, 2*pi] (see module docstring)."""
     p = (float(eps), float(alpha), float(phi))
-    found = _periodic_stick_exit(p)
-    if found == "rest":
+    window = _window(p)
+    if window == "rest":
         return dict(segments=[("stick", 0.0, TWO_PI)], switch_times=[], mean_velocity=0.0,
                     cyclic_modes=("stick",), orbit_type="other:stick", v0=0.0)
-    if found is not None:
-        # one period from the stick exit tau; it ends at the next exit tau + 2*pi
-        tau, mode = found
-        window, t_last = _trajectory(mode, 0.0, tau, tau + TWO_PI, p)
-        if window[-1][0] != "stick" or abs(t_last - (tau + TWO_PI)) > 1e-12:
-            raise RuntimeError("stick orbit does not close after one period")
-    else:
-        # stick-free orbit: P(v0) - v0 is -2*pi*eps (> 0: +2*pi*eps) for v0 >= V (<= -V)
-        def gap(v0):
-            segs, _ = _trajectory(_start_mode(v0), v0, 0.0, TWO_PI, p)
-            m, v, a, _ = segs[-1]
-            return float(velocity(m, v, a, TWO_PI, *p)) - v0
-        big = 3.0 + p[0] * (TWO_PI + 2.0)
-        v_star = brentq(gap, -big, big, xtol=XTOL, rtol=RTOL)
-        window, _ = _trajectory(_start_mode(v_star), v_star, 0.0, TWO_PI, p)
-        if any(m == "stick" for m, *_ in window):
-            raise RuntimeError("fixed point of the period map has a stick phase")
 
     mean = sum(float(displacement(m, v, a, b, *p)) for m, v, a, b in window) / TWO_PI
     m, v, a, _ = next(s for s in window if s[2] <= TWO_PI <= s[3])
@@ -245,6 +321,13 @@ def periodic_orbit(eps, alpha, phi):
         else:
             pieces += [[m, a, TWO_PI], [m, 0.0, b - TWO_PI]]
     pieces = [q for q in sorted(pieces, key=lambda q: q[1]) if q[2] > q[1] or len(pieces) == 1]
+    merged = pieces[:1]                              # a zero-length phase leaves two
+    for q in pieces[1:]:                             # phases of one mode side by side
+        if q[0] == merged[-1][0]:
+            merged[-1][2] = q[2]
+        else:
+            merged.append(q)
+    pieces = merged
     pieces[0][1], pieces[-1][2] = 0.0, TWO_PI
     for prev, cur in zip(pieces, pieces[1:]):        # remove 1e-16 seams from the shift
         if abs(cur[1] - prev[2]) > 1e-12:
@@ -260,3 +343,106 @@ def periodic_orbit(eps, alpha, phi):
         orbit_type=ORBIT_TYPES.get(cyc, "other:" + "-".join(cyc)),
         v0=v0,
     )
+
+
+# --------------------------------------------------------------------------
+# the orbit in the paper's notation (eq. 18), and the margins that decide its type
+# --------------------------------------------------------------------------
+_LAST_TRIPLET = {"stick": "I5", "forward": "I6", "backward": "I7"}
+REST_TOL = 1e-6           # |v| below which an adding-sliding margin counts as "at rest"
+
+
+def triplets(orbit):
+    """The signature of `orbit` from t = 0 in the triplets I1..I7 of eq. 18.
+
+    A stick ends on h_f (I1, towards forward slip) or h_b (I2); a slip ends at
+    v = 0 (I3 forward, I4 backward); the last segment ends at t = 2*pi (I5-I7).
+    """
+    segs = orbit["segments"]
+    out = []
+    for (mode, _, _), nxt in zip(segs, segs[1:] + [None]):
+        if nxt is None:
+            out.append(_LAST_TRIPLET[mode])
+        elif mode == "stick":
+            out.append("I1" if nxt[0] == "forward" else "I2")
+        else:
+            out.append("I3" if mode == "forward" else "I4")
+    return out
+
+
+def orbit_velocity(orbit, t, eps, alpha, phi):
+    """v(t) on the periodic orbit, t taken mod 2*pi."""
+    t = float(np.remainder(t, TWO_PI))
+    segs = orbit["segments"]
+    for i, (mode, a, b) in enumerate(segs):
+        if a <= t <= b:
+            v_start = orbit["v0"] if i == 0 else 0.0
+            return float(velocity(mode, v_start, a, t, eps, alpha, phi))
+    raise ValueError(f"t = {t} outside the segments")
+
+
+def switching_extremum(which, eps, alpha, phi):
+    """(t in [0, 2*pi), value) of max h_f (which = "f") or min h_b ("b") over a period.
+
+    h_f = -eps + A sin t + B cos t with A = 1 - eps*alpha*cos(phi), B = -eps*alpha*sin(phi),
+    h_b = +eps + A sin t + B cos t with the signs of the alpha terms flipped, and
+    A sin t + B cos t = R sin(t + theta).
+    """
+    s = -1.0 if which == "f" else 1.0
+    a, b = 1.0 + s * eps * alpha * np.cos(phi), s * eps * alpha * np.sin(phi)
+    r, theta = np.hypot(a, b), np.arctan2(b, a)
+    if which == "f":
+        return float(np.remainder(np.pi / 2 - theta, TWO_PI)), float(r - eps)
+    return float(np.remainder(-np.pi / 2 - theta, TWO_PI)), float(eps - r)
+
+
+def _dh(which, t, eps, alpha, phi):
+    s = -1.0 if which == "f" else 1.0
+    return float(np.cos(t) + s * eps * alpha * np.cos(t + phi))
+
+
+class Margin(tuple):
+    """(kind, value, time, what): a quantity whose sign decides the orbit type, and
+    the sliding bifurcation (or zero drift) at which it vanishes."""
+    __slots__ = ()
+
+    def __new__(cls, kind, value, time, what):
+        return super().__new__(cls, (kind, float(value), float(time), what))
+
+    kind = property(lambda self: self[0])
+    value = property(lambda self: self[1])
+    time = property(lambda self: self[2])
+    what = property(lambda self: self[3])
+
+
+def margins(eps, alpha, phi, orbit=None):
+    """Every margin of the periodic orbit at (eps, alpha, phi).
+
+    - At each end of a slip at v = 0, the other switching function (h_b after a
+      forward slip, h_f after a backward one) decides between stick and reversal;
+      where it vanishes, the stick in between has zero length. Crossing sliding if
+      that switching function is moving towards the stick exit (the stick ends at
+      once), switching sliding if away from it (a zero-length slip is born).
+    - max h_f and min h_b over the period (closed form), listed when the orbit is at
+      rest (|v| <= REST_TOL) at that time: where one vanishes, the stick touches
+      its exit tangentially: adding sliding.
+    - The mean velocity: zero drift.
+    """
+    p = (float(eps), float(alpha), float(phi))
+    orbit = orbit or periodic_orbit(*p)
+    segs = orbit["segments"]
+    out = []
+    for (mode, _, t), _ in zip(segs, segs[1:]):
+        if mode == "stick":
+            continue
+        which, stick_side = ("b", 1.0) if mode == "forward" else ("f", -1.0)
+        h = (h_b if which == "b" else h_f)(t, *p)
+        kind = ("crossing_sliding" if stick_side * _dh(which, t, *p) < 0
+                else "switching_sliding")
+        out.append(Margin(kind, h, t, f"h_{which} at the end of a {mode} slip"))
+    for which, name in (("f", "max h_f"), ("b", "min h_b")):
+        t, value = switching_extremum(which, *p)
+        if abs(orbit_velocity(orbit, t, *p)) <= REST_TOL:
+            out.append(Margin("adding_sliding", value, t, f"{name}, at rest"))
+    out.append(Margin("zero_drift", orbit["mean_velocity"], np.nan, "mean velocity"))
+    return out
