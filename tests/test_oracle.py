@@ -1,12 +1,12 @@
-"""Self-checks of the closed-form oracle (tests/oracle.py).
+"""Self-checks of the closed-form oracle (vdbvp/audit/vds_oracle.py).
 
 The oracle is checked against its own defining properties (ODE, event
 conditions, periodicity), against independent numerics (finite differences,
-quad, solve_ivp, extended-precision Newton) and against the phi -> phi + pi
-symmetry of the system.
+quad, tight solve_ivp integrations at random points of every orbit type and
+from rest, extended-precision Newton), against the phi -> phi + pi symmetry of
+the system, and exactly on bifurcation curves (type changes bisected down to
+adjacent floats), where event-driven solutions are weakest.
 """
-import os
-import sys
 
 import numpy as np
 import pytest

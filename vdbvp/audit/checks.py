@@ -8,6 +8,7 @@ replace it by a wrong one and see every verdict turn).
 from __future__ import annotations
 
 import math
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -47,6 +48,7 @@ def _classify(points: list) -> list:
 def oracle_types(points: list, workers: int = 1) -> list:
     """The oracle's orbit type at each (eps, alpha, phi); FAILED where it raised."""
     points = [tuple(map(float, p)) for p in points]
+    workers = min(workers, os.cpu_count() or 1)
     if workers <= 1 or len(points) < 64:
         return _classify(points)
     chunks = [points[k::workers * 4] for k in range(workers * 4)]
@@ -90,7 +92,8 @@ def grid_check(run: Run, workers: int = 1) -> GridCheck:
     d = run.discovery
     pts = [run.params(x, y) for y in d.ys for x in d.xs]
     T = np.array(oracle_types(pts, workers), dtype=object).reshape(len(d.ys), len(d.xs))
-    cell = (d.xs[1] - d.xs[0]) * (d.ys[1] - d.ys[0])
+    # cell centres of the box (as the runner places them), so a cell is box / n
+    cell = (run.x.max - run.x.min) / len(d.xs) * (run.y.max - run.y.min) / len(d.ys)
     return GridCheck(T, d.types, float(cell))
 
 

@@ -25,6 +25,7 @@ THRESHOLD_TOL = 1e-6         # thresholds and zeros, ours against the oracle
 CELL_TOL = 0.005             # fraction of grid cells whose type may differ
 DISCREPANCIES = "see docs/paper-discrepancies.md"
 
+
 def _orbit(run: Run, name: str) -> Orbit:
     o = next((o for o in run.orbits if o.name == name), None)
     if o is None:

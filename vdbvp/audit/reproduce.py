@@ -8,6 +8,7 @@ from the two comparisons. The claims are computed per figure (figures.CLAIMS).
 
 from __future__ import annotations
 
+import os
 import time
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
@@ -35,6 +36,7 @@ def run_all(problems: Path, out: Path, workers: int) -> dict:
     # the slow multi-panel files first, so that two workers finish together
     jobs.sort(key=lambda j: -len(j[0].read_text()))
     times = {}
+    workers = min(workers, len(jobs), os.cpu_count() or 1)   # never more than there is
     if workers > 1:
         with ProcessPoolExecutor(workers) as pool:
             for path, sec in pool.map(_one, jobs):

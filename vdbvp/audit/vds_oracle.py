@@ -8,8 +8,14 @@ vibration-driven system with dry friction.
 
 Every phase has a closed-form solution, so all event times are roots of
 closed-form expressions; they are bracketed on a grid and polished with
-brentq.  Pure numpy/scipy; deliberately shares nothing with ``vdbvp``.
+brentq.  Events exactly on a bifurcation curve (|h| at rounding level, tangent
+exits, phases of zero length) are decided by the slope of h, see _mode_at_rest.
+``triplets`` writes an orbit in the paper's notation (eq. 18) and ``margins``
+gives the quantities whose zeros are the sliding bifurcations.
+Pure numpy/scipy; deliberately shares nothing with ``vdbvp``.
 """
+from typing import NamedTuple
+
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
@@ -401,18 +407,13 @@ def _dh(which, t, eps, alpha, phi):
     return float(np.cos(t) + s * eps * alpha * np.cos(t + phi))
 
 
-class Margin(tuple):
-    """(kind, value, time, what): a quantity whose sign decides the orbit type, and
-    the sliding bifurcation (or zero drift) at which it vanishes."""
-    __slots__ = ()
-
-    def __new__(cls, kind, value, time, what):
-        return super().__new__(cls, (kind, float(value), float(time), what))
-
-    kind = property(lambda self: self[0])
-    value = property(lambda self: self[1])
-    time = property(lambda self: self[2])
-    what = property(lambda self: self[3])
+class Margin(NamedTuple):
+    """A quantity whose sign decides the orbit type, and the sliding bifurcation
+    (or zero drift) at which it vanishes."""
+    kind: str
+    value: float
+    time: float
+    what: str
 
 
 def margins(eps, alpha, phi, orbit=None):
@@ -439,10 +440,10 @@ def margins(eps, alpha, phi, orbit=None):
         h = (h_b if which == "b" else h_f)(t, *p)
         kind = ("crossing_sliding" if stick_side * _dh(which, t, *p) < 0
                 else "switching_sliding")
-        out.append(Margin(kind, h, t, f"h_{which} at the end of a {mode} slip"))
+        out.append(Margin(kind, float(h), float(t), f"h_{which} at the end of a {mode} slip"))
     for which, name in (("f", "max h_f"), ("b", "min h_b")):
         t, value = switching_extremum(which, *p)
         if abs(orbit_velocity(orbit, t, *p)) <= REST_TOL:
             out.append(Margin("adding_sliding", value, t, f"{name}, at rest"))
-    out.append(Margin("zero_drift", orbit["mean_velocity"], np.nan, "mean velocity"))
+    out.append(Margin("zero_drift", float(orbit["mean_velocity"]), np.nan, "mean velocity"))
     return out
