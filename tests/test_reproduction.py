@@ -576,3 +576,12 @@ def test_table_exit_status_and_times(repro):
                    reason="issue 9 item 9: the Fig. 6 and Fig. 7 curve claims")
 def test_no_check_disagrees(repro):
     assert not [k for k, r in repro["rows"].items() if r["verdict"] == "CHECK DISAGREES"]
+
+
+def test_reproduce_refuses_a_file_as_out_before_any_work(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    r = subprocess.run([sys.executable, "-m", "vdbvp", "reproduce", "--out", str(f)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "is a file" in r.stderr
+    assert f.read_text() == "x"
