@@ -236,7 +236,8 @@ def test_extended_precision(eps, phi, expected):
         v0 = period(v0)[0]
     _, times, mean = period(v0)
     assert float(abs(v0 - LD(orb["v0"]))) < 1e-13
-    assert np.max(np.abs(np.array(times, dtype=LD) - np.array(orb["switch_times"], dtype=LD))) < 1e-13
+    err = np.abs(np.array(times, dtype=LD) - np.array(orb["switch_times"], dtype=LD))
+    assert np.max(err) < 1e-13
     assert float(abs(mean - LD(orb["mean_velocity"]))) < 1e-13
 
 

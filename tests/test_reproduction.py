@@ -276,8 +276,8 @@ def _edit_json(path, change):
 
 
 @pytest.mark.parametrize("what,edit,claim", [
-    ("a switch time", lambda d: d["orbits"][0]["switch_times"].__setitem__(0, d["orbits"][0]
-                                                                           ["switch_times"][0] + 1e-6),
+    ("a switch time", lambda d: d["orbits"][0]["switch_times"].__setitem__(
+        0, d["orbits"][0]["switch_times"][0] + 1e-6),
      ("fig2", "Fig. 2 signature (E4)")),
     ("a grid cell", lambda d: d["discovery"]["types"][0].__setitem__(
         0, "E3" if d["discovery"]["types"][0][0] != "E3" else "E6"),
@@ -555,7 +555,8 @@ def test_progression_bands_recomputed(repro):
             for r in rs]
     assert not [p for p in phis if PI / 2 + 1e-9 < p < PI - 1e-9
                 or 3 * PI / 2 + 1e-9 < p < 2 * PI - 1e-9]
-    row = repro["rows"]["Sec. 4.2: forward for phi in (pi/2, pi), backward in (3pi/2, 2pi), any eps"]
+    row = repro["rows"]["Sec. 4.2: forward for phi in (pi/2, pi), backward in (3pi/2, 2pi), "
+                        "any eps"]
     assert row["verdict"] == "agrees"
 
 
@@ -585,3 +586,21 @@ def test_reproduce_refuses_a_file_as_out_before_any_work(tmp_path):
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "is a file" in r.stderr
     assert f.read_text() == "x"
+
+
+def test_a_curve_across_the_wrap_of_phi_is_sampled_right(synthetic):
+    """A CSV may wrap phi into [0, 2 pi): a steep curve through phi = 0 keeps its
+    direction (so its normal), and ad2 through phi = 0 is checked either way."""
+    from vdbvp.audit import checks
+    from vdbvp.audit.run_output import Branch, Point
+    run = read_run(synthetic / "fig3")
+    steep = Branch("x", "zero_drift", tuple(
+        Point(0.6 + 0.01 * k, ALPHA, (-1) ** k * 1e-3 % (2 * PI), 0.0) for k in range(6)), ())
+    assert np.max(np.abs(np.diff(checks.scaled_track(run, steep)[:, 0]))) < 1e-3
+    fs = np.linspace(-0.25, 0.25, 9)
+    pts = [(_ad_eps(ALPHA, f + PI), ALPHA, f) for f in fs]      # max h_f = 0: ad1's mirror
+    for wrap in (False, True):
+        b = Branch("ad2", "adding_sliding", tuple(
+            Point(e, a, f % (2 * PI) if wrap else f, 0.0) for e, a, f in pts), ())
+        samples = checks.sample_curve(run, b, 7)
+        assert all(s.separates() and s.vanishes("adding_sliding") for s in samples), samples

@@ -140,14 +140,23 @@ def _smallest_margins(params: tuple):
     return ms[0], (abs(ms[1].value) if len(ms) > 1 else math.inf)
 
 
+def scaled_track(run: Run, branch: Branch) -> np.ndarray:
+    """The branch's points in the plane, in units of the box, phi unwrapped (a CSV
+    may wrap it into [0, 2 pi), which would turn a tangent across the wrap around)."""
+    raw = np.array([[getattr(p, run.x.name), getattr(p, run.y.name)] for p in branch.points])
+    for c, name in enumerate((run.x.name, run.y.name)):
+        if name == "phi":
+            raw[:, c] = np.unwrap(raw[:, c], period=2 * math.pi)
+    return raw / [run.x.max - run.x.min, run.y.max - run.y.min]
+
+
 def sample_curve(run: Run, branch: Branch, n: int = 5) -> list:
     """``n`` points spread over the middle 80 % of the branch, each checked by the
     oracle: the class on the two sides (offset normal to the curve) and the margin
     that vanishes on it."""
-    xn, yn = run.x.name, run.y.name
     sx, sy = run.x.max - run.x.min, run.y.max - run.y.min
     pts = branch.points
-    xy = np.array([[getattr(p, xn) / sx, getattr(p, yn) / sy] for p in pts])
+    xy = scaled_track(run, branch)
     m = len(pts)
     out = []
     for k in np.unique(np.linspace(0.1 * (m - 1), 0.9 * (m - 1), n).round().astype(int)):

@@ -369,7 +369,8 @@ def fig9(out: Path, workers: int = 1) -> list:
     phi = _curve_phi_at(read_run(out / "fig8"), 0.4271, 1.1121)
     ref = checks.zero_drift(lambda p: checks.mean_velocity((0.4271, ALPHA, p)), 1.0, 1.3)
     rows.append(numeric_claim("Fig. 9(c): (eps, phi) = (0.4271, 1.1121) has zero drift",
-                              "1.1121", phi, ref, THRESHOLD_TOL, "oracle: v̄ = 0 at eps = 0.4271, phi",
+                              "1.1121", phi, ref, THRESHOLD_TOL,
+                              "oracle: v̄ = 0 at eps = 0.4271, phi",
                               note=f"phi of our fig8 curve at eps = 0.4271; our v̄ at the "
                               f"printed point: {_orbit(run, 'c').mean_velocity:.1e}"))
     return rows
