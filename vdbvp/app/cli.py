@@ -142,18 +142,26 @@ def _orbit_parser(sub) -> None:
 
 
 # ----------------------------------------------------------------- commands
-def _cmd_reproduce(args) -> None:
-    from ..audit.reproduce import reproduce
+def _cmd_reproduce(args) -> int:
+    from pathlib import Path
+
+    from ..audit.claims import Verdict
+    from ..audit.reproduce import reproduce, summary
     from .outdir import check_path
     check_path(args.out)
     if args.report:
         _check_file_target(args.report, ".md", "--report")
     res = reproduce(Path(args.out), args.workers, Path(args.report) if args.report else None)
-    rows = res["claims"]
-    for r in rows:
-        print(f"{r['verdict']:15s} {r['claim']}: paper {r['paper']}, ours {r['ours']}")
-    print(f"{len(rows)} claims; wrote {args.out}/reproduction.md in "
-          f"{res['times']['_total']:.1f} s with {args.workers} worker(s)")
+    for r in res.claims:
+        print(f"{r.verdict.value:18s} {r.claim}: paper {r.paper}, ours {r.ours}")
+    print(f"{summary(res.claims)}; wrote {args.out}/reproduction.md in "
+          f"{res.times['_total']:.1f} s with {args.workers} worker(s)")
+    bad = sum(r.verdict is Verdict.CHECK_DISAGREES for r in res.claims)
+    if bad:   # the table is written; the exit status says that it is not all confirmed
+        print(f"vdbvp: {bad} claim(s) where the independent check disagrees with ours",
+              file=sys.stderr)
+        return 1
+    return 0
 
 
 def _cmd_run(args) -> None:
@@ -278,7 +286,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        args.func(args)
+        rc = args.func(args)
     except VdbvpError as exc:
         print(f"vdbvp: error: {_one_line(exc)}", file=sys.stderr)
         return 2
@@ -288,7 +296,7 @@ def main(argv=None) -> int:
     except BrokenPipeError:             # the reader went away (``| head``): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
-    return 0
+    return rc if isinstance(rc, int) else 0
 
 
 def _one_line(exc: BaseException) -> str:
