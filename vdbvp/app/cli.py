@@ -176,6 +176,14 @@ def _summary(rec: dict) -> None:
     for br in rec.get("branches", []):
         print(f"{br['name']:6s} {br['points']:4d} points  {br['wall_time']:6.1f} s  "
               f"{1e3 * br['time_per_step']:6.1f} ms/step  ends: {' | '.join(br['stopped'])}")
+    for fam in rec.get("families", []):
+        switches = ", ".join(f"{w['type']} at {fam['parameter']} = {w[fam['parameter']]:.10g}"
+                             for w in fam["switches"]) or "none"
+        print(f"{fam['name']:6s} {fam['points']:4d} points  {fam['wall_time']:6.1f} s  "
+              f"{len(fam['pieces'])} signatures; switches: {switches}; "
+              f"failures: {len(fam['failures'])}")
+        for f in fam["failures"]:
+            print(f"  failure: {f['error']}")
     if "discovery" in rec:
         d = rec["discovery"]
         print(f"discovery: {len(rec['branches'])} curves from {d['walks_tried']} walks; "

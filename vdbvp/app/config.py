@@ -76,6 +76,20 @@ class OrbitSpec:
 
 
 @dataclass(frozen=True)
+class FamilySpec:
+    """A one-parameter family: every parameter's start value (``fixed`` and the
+    family's own ``start``), the parameter it varies in and its box."""
+
+    name: str
+    parameter: str
+    start: dict                        # every parameter -> value
+    box: tuple                         # (lo, hi) of the parameter
+    direction: object = "both"         # +1, -1 or "both"
+    max_steps: int | None = None
+    max_switches: int = 15
+
+
+@dataclass(frozen=True)
 class Panel:
     name: str
     title: str
@@ -99,6 +113,7 @@ class RunConfig:
     discover: DiscoverOptions | None = None
     orbits: tuple = ()
     panels: tuple = ()
+    families: tuple = ()
     doc: Document | None = field(default=None, repr=False, compare=False)
 
     def where(self, key_path=()) -> str:
@@ -190,11 +205,18 @@ class _Builder:
                       collocation=self.collocation(), atlas=self.atlas(),
                       corrector=d.get("atlas", {}).get("corrector", "ipopt"))
         if "orbits" in d:
-            for key in ("fixed", "plane", "branches", "discover", "panels"):
+            for key in ("fixed", "plane", "branches", "discover", "panels", "families"):
                 if key in d:
                     self.fail((key,), f"a run with 'orbits' gives each orbit's parameters; "
                               f"remove {key!r} (or the orbits)")
             return RunConfig(**common, orbits=self.orbits())
+        if "families" in d:
+            for key in ("plane", "branches", "discover", "panels"):
+                if key in d:
+                    self.fail((key,), f"a run with 'families' has no {key!r}: each family "
+                              "varies one parameter from its start; remove one of them")
+            fixed = self.params(("fixed",), d.get("fixed", {}))
+            return RunConfig(**common, fixed=fixed, families=self.families(fixed))
         for key in ("fixed", "plane"):
             if key not in d:
                 self.fail((), f"'{key}' is required (or give orbits)")
@@ -361,6 +383,56 @@ class _Builder:
         return DiscoverOptions(grid, tuple(raw["verify"]) if "verify" in raw else None,
                                int(raw["max_steps"]) if "max_steps" in raw else None,
                                raw.get("kind", "sliding"), names)
+
+    def families(self, fixed: dict) -> tuple:
+        out, seen = [], set()
+        for i, raw in enumerate(self.data["families"]):
+            at = ("families", i)
+            name = self.name(at + ("name",), raw["name"], "family name")
+            if name in seen:
+                self.fail(at + ("name",), f"family name {name!r} is used twice")
+            seen.add(name)
+            par = self.family_parameter(at, raw["parameter"], fixed)
+            for k in raw["start"]:
+                if k in fixed:
+                    self.fail(at + ("start", k), f"{k} is given in fixed (line "
+                              f"{self.doc.line(('fixed', k))}) and in the start; give it once")
+            start = {**fixed, **self.params(at + ("start",), raw["start"])}
+            missing = [n for n in self.vars if n not in start]
+            if missing:
+                self.fail(at + ("start",), f"the start needs a value for {missing[0]} (or put "
+                          "it in fixed)")
+            box = self.family_box(at, par, raw["box"], start[par])
+            out.append(FamilySpec(name, par, start, box,
+                                  {"up": 1, "down": -1}.get(raw.get("direction"), "both"),
+                                  int(raw["max_steps"]) if "max_steps" in raw else None,
+                                  int(raw.get("max_switches", FamilySpec.max_switches))))
+        return tuple(out)
+
+    def family_parameter(self, at, par, fixed: dict) -> str:
+        """A family varies a system parameter that is not fixed by the run."""
+        if par not in self.vars:
+            self.fail(at + ("parameter",), f"unknown parameter {par!r} (parameters: "
+                      f"{', '.join(self.vars)})")
+        if par in fixed:
+            self.fail(at + ("parameter",), f"{par} is fixed (fixed.{par}, line "
+                      f"{self.doc.line(('fixed', par))}); a family varies its parameter: "
+                      f"remove {par} from fixed and give its start value in the start")
+        return par
+
+    def family_box(self, at, par: str, raw, x0: float) -> tuple:
+        lo, hi = (self.number(at + ("box", j), v) for j, v in enumerate(raw))
+        if not lo < hi:
+            self.fail(at + ("box",), f"the box [{lo:g}, {hi:g}] needs min < max")
+        dom = self.vars[par].domain
+        for j, v in enumerate((lo, hi)):
+            if not dom.contains(v):
+                self.fail(at + ("box", j), f"{par} = {v:g} is outside its domain {dom}; keep "
+                          "the box inside the domain")
+        if not lo <= x0 <= hi:
+            self.fail(at + ("start", par), f"the start {par} = {x0:g} is outside the box "
+                      f"[{lo:g}, {hi:g}]")
+        return lo, hi
 
     def orbits(self) -> tuple:
         out, seen = [], set()

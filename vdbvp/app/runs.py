@@ -57,6 +57,8 @@ def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1, force: b
     with OutputFolder.open(out, force=force, resume=resume) as folder:
         if cfg.orbits:
             return _run_orbits(cfg, folder)
+        if cfg.families:
+            return _run_families(cfg, folder, quiet)
         if cfg.panels:
             return _run_panels(cfg, folder, quiet, workers)
         return _run_plane(cfg, folder, quiet, workers)
@@ -182,7 +184,7 @@ class _Recorder:
         rec = branch_record(curve, f"{curve.name}.csv", rows, labels)
         at = getattr(curve, "label_at", None)
         rec["label_at"] = {"x": at[0], "y": at[1]} if at else None
-        append_h5(self.h5, curve, self.cfg.system, self.cfg.system_ref)
+        append_h5(self.h5, curve, self.cfg.system, self.cfg.system_ref, rows)
         self.record["branches"].append(rec)
         self.write()
 
@@ -222,6 +224,73 @@ def _run_plane(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int) 
         bar.close()
     rec.write("complete")
     return rec.record
+
+
+def family_of(cfg: RunConfig, spec, progress=None):
+    """A family of the run file, continued (see :func:`vdbvp.core.families.continue_family`)."""
+    from dataclasses import replace
+
+    from ..core.families import continue_family
+    numerics = cfg.numerics
+    if spec.max_steps:
+        numerics = replace(numerics, atlas=replace(numerics.atlas, max_steps=spec.max_steps))
+    fam = continue_family(cfg.system, spec.start, spec.parameter, spec.box, spec.direction,
+                          numerics, progress, max_pieces=spec.max_switches + 1)
+    fam.name = spec.name
+    return fam
+
+
+def _run_families(cfg: RunConfig, folder: OutputFolder, quiet: bool) -> dict:
+    """Bifurcation diagrams: per family a CSV, an HDF5 group and a run.json entry, written
+    as each finishes (``--resume`` keeps the finished ones); one figure at the end."""
+    from .outputs import append_family_h5, family_labels, family_record, family_rows
+    t0 = time.perf_counter()
+    h5 = folder.file(cfg.problem, ".h5")
+    record = {**_header(cfg), "fixed": dict(cfg.fixed), "outputs": list(cfg.system.outputs),
+              "collocation": cfg.numerics.collocation.__dict__,
+              "atlas": {**cfg.numerics.atlas.__dict__, "corrector": cfg.numerics.corrector.name},
+              "families": _finished_families(cfg, folder, h5)}
+    _status(folder, record, "running")
+    bar = _progress(quiet)
+
+    def work():
+        done = {f["name"] for f in record["families"]}
+        lab = 1 + sum(len(f["special_points"]) for f in record["families"])
+        for spec in cfg.families:
+            if spec.name in done:
+                continue
+            bar.set_description(spec.name)
+            fam = family_of(cfg, spec, lambda *_: bar.update())
+            rows = family_rows(fam)
+            labels = family_labels(fam, rows, lab)
+            lab += len(labels)
+            folder.write_text(spec.name, ".csv", csv_text(rows))
+            append_family_h5(h5, fam, cfg.system, cfg.system_ref, rows)
+            record["families"].append(family_record(fam, f"{spec.name}.csv", rows, labels))
+            _status(folder, record, "running", wall_time=time.perf_counter() - t0)
+        bar.close()
+        from .plot_family import plot_families
+        plot_families(record, folder.path, folder.file(cfg.problem, ".png"),
+                      cfg.title or cfg.problem)
+        record["figure"] = f"{cfg.problem}.png"
+    try:
+        _guarded(folder, record, work)
+    finally:
+        bar.close()
+    record["order"] = [s.name for s in cfg.families]
+    record["families"].sort(key=lambda f: record["order"].index(f["name"]))
+    _status(folder, record, "complete", wall_time=time.perf_counter() - t0)
+    return record
+
+
+def _finished_families(cfg: RunConfig, folder: OutputFolder, h5) -> list:
+    """Families an interrupted or failed run of this problem had written completely."""
+    prev = folder.previous or {}
+    if prev.get("problem") != cfg.problem or not h5.exists():
+        return []
+    names = {s.name for s in cfg.families}
+    return [f for f in prev.get("families", [])
+            if f.get("name") in names and folder.file(f["name"], ".csv").exists()]
 
 
 def _discover(cfg: RunConfig, rec: _Recorder, bar, progress, workers) -> None:

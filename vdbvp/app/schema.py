@@ -28,6 +28,7 @@ MAX_NODES = 100_000       # values after expanding aliases
 MAX_INT_DIGITS = 20
 MAX_STEPS = 20_000        # continuation steps of one run or branch
 MAX_NTST = 400
+MAX_SWITCHES = 100        # signature switches of one family, per direction
 
 _STR, _INT, _FLOAT = ("tag:yaml.org,2002:" + t for t in ("str", "int", "float"))
 _MERGE = "tag:yaml.org,2002:merge"
@@ -322,6 +323,15 @@ def run_schema(parameters) -> dict:
                                "kind": {"enum": ["sliding", "zero_drift"]},
                                "names": {"type": "object", "maxProperties": 100,
                                          "additionalProperties": _PAIR}}}
+    family = {"type": "object", "additionalProperties": False,
+              "required": ["name", "parameter", "start", "box"],
+              "properties": {
+                  "name": _NAME, "parameter": {"type": "string"},
+                  "start": {**_params(names, NUMBER), "minProperties": 1},
+                  "box": _PAIR, "direction": {"enum": ["up", "down", "both"]},
+                  "max_steps": {"type": "integer", "minimum": 1, "maximum": MAX_STEPS},
+                  "max_switches": {"type": "integer", "minimum": 0,
+                                   "maximum": MAX_SWITCHES}}}
     return {"type": "object", "additionalProperties": False, "required": ["problem"],
             "properties": {
                 "problem": _NAME, "title": _TITLE, "system": {"type": "string"},
@@ -332,7 +342,9 @@ def run_schema(parameters) -> dict:
                 "branches": {"type": "array", "minItems": 1, "maxItems": 100, "items": branch},
                 "orbits": {"type": "array", "minItems": 1, "maxItems": 50, "items": orbit},
                 "panels": {"type": "array", "minItems": 1, "maxItems": 12, "items": panel},
-                "discover": discover}}
+                "discover": discover,
+                "families": {"type": "array", "minItems": 1, "maxItems": 12,
+                             "items": family}}}
 
 
 def validate(doc: Document, schema: dict) -> None:
