@@ -30,7 +30,8 @@ TWO_PI = 2.0 * math.pi
 HALF_PI = 0.5 * math.pi
 ALPHA = 0.456
 TOL = 1e-8                      # item 1: every CSV point satisfies its condition to this
-CSV_COLUMNS = ["eps", "alpha", "phi", "mean_velocity", "label", "step"]
+CSV_COLUMNS = ["eps", "alpha", "phi", "mean_velocity", "stable", "max_multiplier", "label",
+               "step"]
 
 # The paper's printed numbers (Li & Jiang 2018, §4.2 and Fig. 9(c)).
 PAPER_FIG9C = (0.4271, 1.1121)            # (eps, phi) of the zero-drift example
@@ -70,8 +71,17 @@ def _read_rows(path):
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         header = reader.fieldnames
-        rows = [{k: (v if k == "label" else float(v)) for k, v in r.items()} for r in reader]
+        rows = [{k: _cell(k, v) for k, v in r.items()} for r in reader]
     return header, rows
+
+
+def _cell(key, text):
+    """CSV text as a value: labels as written, stable as True/False/None (unknown)."""
+    if key == "label":
+        return text
+    if key == "stable":
+        return {"true": True, "false": False, "": None}[text]
+    return float(text) if text != "" else math.nan
 
 
 class Run:
@@ -548,6 +558,10 @@ def test_output_contract(runs, fig, names):
         for s, r in zip(b["special_points"], labelled):
             assert (s["eps"], s["phi"]) == pytest.approx((r["eps"], r["phi"]), abs=1e-14)
         assert rows[0]["label"] and rows[-1]["label"]      # both ends are labelled
+        # the paper: sliding bifurcations keep the stability; every orbit on the curves is
+        # stable (unknown only where the multipliers are undefined, at a labelled end)
+        assert all(r["stable"] is True or (r["stable"] is None and r["label"]) for r in rows)
+        assert all(r["max_multiplier"] < 1 for r in rows if r["stable"])
     png = (run.out / f"{fig}.png").read_bytes()
     w, h = _png_size(png)
     assert 400 <= w <= 4000 and 300 <= h <= 4000 and 10_000 < len(png) < 5_000_000

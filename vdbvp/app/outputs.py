@@ -15,9 +15,8 @@ import numpy as np
 
 from ..core.bvp import BVPSolution, DiscreteBVP, SignatureProblem
 from ..core.collocation import Collocation, SegmentMesh
-from ..core.floquet import floquet
 from ..core.model import Periodic
-from ..core.stability import stability_fields
+from ..core.stability import stability_fields, stability_for
 from ..errors import VdbvpError
 from ..io import atomic_path
 
@@ -32,7 +31,7 @@ def rows_of(curve) -> list:
     rows = []
     for step, pt in enumerate(curve.branch.points):
         row = _point_values(two, pt.u)
-        row.update(stability_fields(floquet(two.solution(pt.u))))
+        row.update(stability_fields(stability_for(two).at(pt.u)))
         row["label"] = labels[step]
         row["step"] = step
         rows.append(row)

@@ -59,8 +59,8 @@ def _json(p: Path) -> dict:
 
 def _rows(d: Path, name: str) -> list:
     with open(d / f"{name}.csv") as f:
-        return [{k: (float(v) if k not in ("label",) else v) for k, v in r.items()}
-                for r in csv.DictReader(f)]
+        return [{k: (v if k in ("label", "stable") else float(v) if v != "" else float("nan"))
+                 for k, v in r.items()} for r in csv.DictReader(f)]
 
 
 def _bisect(f, a, b, n=45):

@@ -42,7 +42,7 @@ from .model import HybridSystem
 from .results import Branch, LocateStatus, PointKind, SpecialPoint, StopReason
 from .restart import restart_signature
 from .simulate import Simulator
-from .stability import Stability
+from .stability import Stability, stability_for
 
 # margin zeros past which the signature changes (point_kind of each margin kind)
 SWITCH_KINDS = (PointKind.CS, PointKind.SS, PointKind.AS, PointKind.GS, PointKind.SV,
@@ -193,7 +193,7 @@ class _Run:
                                                   if k != self.par}, [], n.collocation,
                             n.atlas, {self.par: self.box}, corrector=n.corrector,
                             locator=n.locator)
-        return Piece(list(problem.signature), cont, None, Stability(cont), _norm_function(cont))
+        return Piece(list(problem.signature), cont, None, stability_for(cont), _norm_function(cont))
 
     def direction(self, first: Piece, w0, params: dict, sign: int) -> list:
         """Pieces (and the switches that began each after the first) in one direction."""

@@ -12,7 +12,7 @@ the monitors (no crossing is claimed) and an unknown ``stable`` in the rows.
 
 from __future__ import annotations
 
-import math
+import time
 from collections import OrderedDict
 
 import numpy as np
@@ -44,7 +44,6 @@ class Stability:
         key = np.asarray(u, float).tobytes()
         fl = self._cache.get(key)
         if fl is None:
-            import time
             t0 = time.perf_counter()
             fl = floquet(self.c.solution(np.asarray(u, float)), self.method)
             self.seconds += time.perf_counter() - t0
@@ -66,6 +65,16 @@ class Stability:
             self.c.watch(what, lambda u, name=name: self.function(name, u), kind, source=name)
 
 
+def stability_for(continuation) -> Stability:
+    """The one Stability of a continuation (made on first use, kept on it), so that the
+    monitors, the CSV rows and the HDF5 file share its cache."""
+    st = getattr(continuation, "_stability", None)
+    if st is None:
+        st = Stability(continuation)
+        continuation._stability = st
+    return st
+
+
 def stability_fields(fl: Floquet | None) -> dict:
     """The CSV columns: ``stable`` true/false ('' when unknown) and ``max_multiplier``
     (a float, '' when unknown). Never true for a failed computation."""
@@ -81,6 +90,3 @@ def multipliers_text(fl: Floquet) -> str:
     return ", ".join(f"{m.real:.6g}" if abs(m.imag) < 1e-14 else f"{m:.6g}"
                      for m in fl.multipliers) or "none"
 
-
-def finite(x) -> bool:
-    return isinstance(x, float) and math.isfinite(x)
