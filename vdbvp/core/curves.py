@@ -35,6 +35,7 @@ from .continuation import Continuation
 from .model import HybridSystem, Periodic
 from .results import Branch, PointKind, StopReason
 from .simulate import periodic_orbit
+from .stability import stability_for
 
 
 class CurveError(VdbvpError):
@@ -230,9 +231,11 @@ def entrance_rate(sysm, event: str, mode: str, y, p) -> float:
 
 
 def _guard(two: Continuation, u0: np.ndarray, cond: Condition, grace: int = 2) -> None:
-    """Watch every margin but the held ones; a crossing/switching curve also watches
-    the entrance rate, whose zero is where it turns into the other kind (C2)."""
+    """Watch every margin but the held ones and the stability test functions (ST, PD,
+    NS); a crossing/switching curve also watches the entrance rate, whose zero is
+    where it turns into the other kind (C2)."""
     two.watch_margins(u0, grace=grace, exclude=cond.held_margins(two.problem))
+    stability_for(two).watch()
     if cond.kind not in ("crossing_sliding", "switching_sliding"):
         return
     sysm, bvp = two.problem.system, two.bvp
