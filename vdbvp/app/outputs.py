@@ -99,7 +99,15 @@ def branch_record(curve, csv_name: str, rows: list, labels: list) -> dict:
             "stopped": [str(s) for s in br.stops],
             "stop_reasons": [{"reason": s.reason.name, "detail": s.detail,
                               "means": s.reason.value} for s in br.stops],
-            "wall_time": curve.wall_time, "time_per_step": br.time_per_step}
+            "wall_time": curve.wall_time, "time_per_step": br.time_per_step,
+            "floquet": _floquet_cost([stability_for(two)])}
+
+
+def _floquet_cost(stabilities) -> dict:
+    """What the multipliers cost: computations (cache misses), seconds, ms per one."""
+    n = sum(st.computed for st in stabilities)
+    sec = sum(st.seconds for st in stabilities)
+    return {"computed": n, "seconds": sec, "ms_per_point": 1e3 * sec / max(1, n)}
 
 
 # ------------------------------------------------------------------ families
@@ -153,8 +161,6 @@ def family_record(family, csv_name: str, rows: list, labels: list) -> dict:
     """The run.json entry of a family: pieces, switches, labelled points, failures."""
     starts, par = piece_starts(family), family.parameter
     steps = sum(p.branch.steps for p in family.pieces)
-    computed = sum(p.stability.computed for p in family.pieces)
-    seconds = sum(p.stability.seconds for p in family.pieces)
     return {"name": family.name, "kind": "family", "parameter": par,
             "box": list(family.box), "direction": family.direction, "start": family.start,
             "csv": csv_name, "points": len(rows),
@@ -169,8 +175,7 @@ def family_record(family, csv_name: str, rows: list, labels: list) -> dict:
             "failures": [{"what": f.what, "where": f.where, "error": f.error}
                          for f in family.failures],
             "wall_time": family.wall_time, "time_per_step": family.wall_time / max(1, steps),
-            "floquet": {"computed": computed, "seconds": seconds,
-                        "ms_per_point": 1e3 * seconds / max(1, computed)}}
+            "floquet": _floquet_cost([p.stability for p in family.pieces])}
 
 
 def append_family_h5(path, family, system, system_ref: str, rows: list) -> None:
