@@ -70,7 +70,7 @@ def test_every_shipped_run_file_loads():
     assert len(files) >= 10
     for f in files:
         cfg = load_run(f)
-        assert cfg.branches or cfg.discover or cfg.orbits, f
+        assert cfg.branches or cfg.discover or cfg.orbits or cfg.families, f
 
 
 def test_branches_panels_and_orbits():
