@@ -76,6 +76,11 @@ def draw_family(ax, rows: list, x: str, y: str, legend: bool = True) -> None:
     if y == "max_multiplier":          # the stability boundary |mu| = 1
         ax.axhline(1.0, color="0.5", lw=0.8, ls="-.")
         ax.set_ylabel("max |Floquet multiplier|")
+        if np.nanmax([r[y] for r in rows] + [0.0]) > 10:
+            ax.set_yscale("symlog", linthresh=1.0)   # linear up to 1, then decades
+            ax.set_ylim(bottom=0.0)
+        else:                          # a little room below: stick orbits sit at 0
+            ax.set_ylim(bottom=-0.03 * ax.get_ylim()[1])
     else:
         ax.set_ylabel(y)
     ax.grid(alpha=0.3)
@@ -110,20 +115,33 @@ def _runs_of(piece: list) -> list:
 
 
 def _mark_specials(ax, rows: list, x: str, y: str) -> list:
-    kinds, last = [], None
+    """Markers at the labelled rows; one text per place (a switch is labelled on both
+    pieces, a fold and a change of stability often coincide): 'FP, ST'."""
+    kinds, places = [], {}
     for r in rows:
         lab = r["label"]
-        if not lab or lab in SKIP:
+        if not lab or lab in SKIP or not np.isfinite(r[y]):
             continue
         ax.plot(r[x], r[y], MARKERS.get(lab, "o"), color="k", ms=6, mfc="none")
-        where = (round(r[x], 9), lab)
-        if where != last:            # a switch is labelled on both pieces: write it once
-            ax.annotate(lab, (r[x], r[y]), textcoords="offset points", xytext=(4, 5),
-                        fontsize=8)
-        last = where
+        labs = places.setdefault(_place(ax, r[x], r[y]), (r[x], r[y], []))[2]
+        if lab not in labs:
+            labs.append(lab)
         if lab not in kinds:
             kinds.append(lab)
+    for px, py, labs in places.values():
+        ax.annotate(", ".join(labs), (px, py), textcoords="offset points", xytext=(4, 5),
+                    fontsize=8)
     return kinds
+
+
+def _place(ax, x: float, y: float) -> tuple:
+    """Points closer than about 1% of the data range share a label."""
+    return (round(x / _span(ax, "x"), 2), round(y / _span(ax, "y"), 2))
+
+
+def _span(ax, which: str) -> float:
+    lo, hi = (ax.dataLim.intervalx if which == "x" else ax.dataLim.intervaly)
+    return (hi - lo) or 1.0
 
 
 def _short(label: str) -> str:
