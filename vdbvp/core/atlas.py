@@ -180,9 +180,12 @@ class Atlas:
 
     def _special_points(self, crossings: list, cur: Point, h: float, points: list,
                         specials: list) -> Stop | None:
-        """Locate each crossing between cur and cur + h; a terminal one ends the run."""
-        for c in sorted(crossings, key=lambda c: not c.terminal):
-            loc = self._locate(cur, h, c)
+        """Locate every crossing between cur and cur + h and take them in arclength order:
+        the earliest terminal one ends the run (those beyond it are past the end)."""
+        found = [(c, self._locate(cur, h, c)) for c in crossings]
+        found.sort(key=lambda f: (f[1].s if f[1].status is LocateStatus.LOCATED else 0.0,
+                                  not f[0].terminal))
+        for c, loc in found:
             if loc.status is not LocateStatus.LOCATED:
                 # reported at the last point before it, with its bracket; a terminal one
                 # ends the branch there rather than let it run past
