@@ -1,176 +1,565 @@
-"""Figures of orbits (the paper's Figs. 2, 4 and 9)."""
+"""Figures: single orbits (the paper's Figs. 2, 4, 9) and parameter planes (Figs. 3, 5-8, 10).
+
+Every figure is written as PNG, PDF or SVG (``formats``). Plane figures shade the
+regions as polygons bounded by the computed curves (:mod:`vdbvp.app.shading`), mark
+special points by kind with a legend, and place branch and region names off the
+curves and off each other (:mod:`vdbvp.app.labels`). Orbit panels of one figure share
+their axes: t in units of pi where the period allows, the same limits throughout.
+"""
 
 from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
+from scipy import ndimage  # noqa: E402
 
+from ..core.model import Periodic  # noqa: E402
+from ..core.results import PointKind  # noqa: E402
+from ..errors import VdbvpError  # noqa: E402
 from ..io import atomic_path  # noqa: E402
+from .labels import Crowd, along_curve, around, place  # noqa: E402
+from .shading import Box, Seed, region_map, split_polyline  # noqa: E402
 
-MODE_COLORS = {"stick": "tab:green", "forward": "tab:red", "backward": "tab:blue"}
+FORMATS = ("png", "pdf", "svg")
+DPI = 150
+SHORT = 0.01          # a segment shorter than this fraction of the period gets a marker
+MODE_COLORS = ["tab:green", "tab:red", "tab:blue", "tab:orange", "tab:purple", "tab:brown"]
+REGION_PALETTE = ["#fbb4ae", "#b3cde3", "#ccebc5", "#decbe4", "#fed9a6", "#ffffcc",
+                  "#e5d8bd", "#fddaec", "#d9d9d9", "#c7e9c0"]
+DRIFT = {"forward": ("#fbb4ae", "forward drift"), "backward": ("#b3cde3", "backward drift"),
+         "zero": ("#ffffff", "zero drift")}       # the drift types of app.discover
+GREEK = {"alpha": "α", "beta": "β", "gamma": "γ", "delta": "δ", "eps": "ε", "epsilon": "ε",
+         "zeta": "ζ", "eta": "η", "theta": "θ", "kappa": "κ", "lambda": "λ", "mu": "μ",
+         "nu": "ν", "xi": "ξ", "rho": "ρ", "sigma": "σ", "tau": "τ", "phi": "φ",
+         "chi": "χ", "psi": "ψ", "omega": "ω"}
+MARKERS = {             # kind: (marker, size, face colour); edges are black
+    "CS": ("o", 6, "white"), "AS": ("s", 6, "gold"), "GS": ("D", 5.5, "orchid"),
+    "SS": ("^", 7, "deepskyblue"), "C2": ("*", 11, "black"), "FP": ("v", 7, "orange"),
+    "SV": ("X", 7, "tomato"), "UZ": ("P", 7, "limegreen"), "MX": ("X", 8, "red"),
+    "TG": ("<", 7, "white"), "PD": ("h", 7, "white"), "NS": ("H", 7, "white"),
+    "BP": ("p", 7, "white"), "ST": ("d", 7, "white"), "EP": ("o", 4, "0.6")}
 
 
-def _color(mode: str, k: int) -> str:
-    return MODE_COLORS.get(mode, f"C{k % 10}")
+def display_name(name: str) -> str:
+    return GREEK.get(name, name)
 
 
-def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None) -> None:
-    """v(t) over one period, segments coloured by mode; x(t) over ``periods`` periods."""
-    nrows = 2 if periods else 1
-    fig, axes = plt.subplots(nrows, 1, figsize=(7, 3.2 * nrows), squeeze=False)
-    draw_orbit(axes[:, 0], orbit, periods, title)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+# ------------------------------------------------------------------ files
+def figure_paths(path, formats=None) -> list:
+    """The files a figure is written to: ``path`` in its own format, or with its
+    suffix replaced by each of ``formats``."""
+    path = Path(path)
+    if formats is None:
+        formats = (path.suffix.lower().lstrip("."),)
+    for f in formats:
+        if f not in FORMATS:
+            raise VdbvpError(f"{path.with_suffix('.' + f) if f else path}: a figure is written "
+                             f"as {', '.join(FORMATS)}, not {f or 'a file without suffix'!r}")
+    return [path.with_suffix(f".{f}") for f in dict.fromkeys(formats)]
+
+
+def save(fig, path, formats=None) -> list:
+    """Write ``fig`` once per format (atomic files); close it; return the paths."""
+    paths = figure_paths(path, formats)
+    with plt.rc_context({"pdf.fonttype": 42, "svg.fonttype": "path"}):
+        for p in paths:
+            with atomic_path(p) as tmp:
+                fig.savefig(tmp, dpi=DPI, format=p.suffix[1:])
     plt.close(fig)
+    return paths
 
 
-def plot_orbit_grid(items: list, path, title: str) -> None:
-    """Several orbits (orbit, periods, title) in a grid of panels."""
+# ------------------------------------------------------------------ orbits
+@dataclass
+class OrbitAxes:
+    """Limits shared by the orbit panels of one figure."""
+
+    v: tuple
+    x: tuple | None
+    t_v: float
+    t_x: float | None
+
+
+def orbit_axes(items: list) -> OrbitAxes:
+    """Common limits over [(orbit, periods)], with room inside for segment labels."""
+    vs, xs, tx = [], [], []
+    for orbit, periods in items:
+        _, Y, _ = orbit.sample(300)
+        vs += [Y[:, 0].min(), Y[:, 0].max()]
+        if periods:
+            t = np.linspace(0, periods * orbit.period, 100 * periods)
+            xs += [orbit.displacement(t).min(), orbit.displacement(t).max()]
+            tx.append(periods * orbit.period)
+    lo, hi = min(vs), max(vs)
+    span = (hi - lo) or 1.0
+    v = (lo - 0.2 * span, hi + 0.25 * span)
+    x = None
+    if xs:
+        xl, xh = min(xs), max(xs)
+        xspan = (xh - xl) or 1.0
+        x = (xl - 0.08 * xspan, xh + 0.08 * xspan)
+    return OrbitAxes(v, x, max(o.period for o, _ in items), max(tx) if tx else None)
+
+
+def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None,
+               formats=None) -> list:
+    """v(t) over one period, segments coloured by mode; x(t) over ``periods`` periods.
+    The format is the suffix of ``path`` unless ``formats`` are given."""
+    paths = figure_paths(path, formats)      # a bad name fails before any drawing
+    nrows = 2 if periods else 1
+    fig, axes = plt.subplots(nrows, 1, figsize=(7, 3.0 * nrows + 0.6), squeeze=False)
+    lims = orbit_axes([(orbit, periods)])
+    pending = draw_orbit(axes[:, 0], orbit, periods, title, lims)
+    _mode_legend(fig, [orbit], bool(periods))
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    _place_orbit_labels(fig, pending)
+    return save(fig, paths[0], [p.suffix[1:] for p in paths])
+
+
+def plot_orbit_grid(items: list, path, title: str, formats=None) -> list:
+    """Several orbits [(orbit, periods, title)] in a grid of panels sharing their axes."""
+    paths = figure_paths(path, formats)
     n = len(items)
-    cols = 2 if n > 1 else 1
+    cols = n if n <= 3 else 2
     rows_per = 2 if any(p for _, p, _ in items) else 1
     nrow = (n + cols - 1) // cols
-    fig, axes = plt.subplots(nrow * rows_per, cols, figsize=(7 * cols, 3.0 * nrow * rows_per),
-                             squeeze=False)
+    fig, axes = plt.subplots(nrow * rows_per, cols, squeeze=False,
+                             figsize=((6.5 if cols < 3 else 5.4) * cols,
+                                      2.9 * nrow * rows_per + 1.0))
+    lims = orbit_axes([(o, p) for o, p, _ in items])
+    pending = []
     for k, (orbit, periods, t) in enumerate(items):
         r, c = divmod(k, cols)
-        draw_orbit(axes[r * rows_per:(r + 1) * rows_per, c], orbit, periods, t)
+        pending += draw_orbit(axes[r * rows_per:(r + 1) * rows_per, c], orbit, periods, t, lims)
     for k in range(n, nrow * cols):
         r, c = divmod(k, cols)
         for ax in axes[r * rows_per:(r + 1) * rows_per, c]:
             ax.axis("off")
     fig.suptitle(title, fontsize=12)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=100, format="png")
-    plt.close(fig)
+    _mode_legend(fig, [o for o, _, _ in items], rows_per == 2)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    _place_orbit_labels(fig, pending)
+    return save(fig, paths[0], [p.suffix[1:] for p in paths])
 
 
-def draw_orbit(axes, orbit, periods=None, title=None) -> None:
+@dataclass
+class SegmentLabel:
+    """A segment's name, placed once the figure's layout is final."""
+
+    ax: object
+    text: str
+    t: np.ndarray
+    v: np.ndarray
+
+
+def draw_orbit(axes, orbit, periods=None, title=None, lims: OrbitAxes | None = None) -> list:
+    """Draw v(t) (and x(t) when ``periods``); return the segment labels to place."""
     ax = axes[0]
-    kv = 0  # velocity is the first state
-    seen = set()
-    for k, seg in enumerate(orbit.segments):
-        t = np.linspace(seg.t_start, seg.t_end, max(3, int(300 * seg.duration / orbit.period)))
-        v = np.array([seg.dense(ti)[kv] for ti in t])
-        label = None if seg.mode in seen else seg.mode
-        seen.add(seg.mode)
-        ax.plot(t, v, color=_color(seg.mode, k), lw=2, label=label)
-        mid = 0.5 * (seg.t_start + seg.t_end)
-        ax.annotate(seg.triplet or "?", (mid, seg.dense(mid)[kv]), textcoords="offset points",
-                    xytext=(0, 8), ha="center", fontsize=9)
+    lims = lims or orbit_axes([(orbit, periods)])
+    modes = list(orbit.system.modes)
+    labels = []
+    for seg in orbit.segments:
+        n = max(3, int(400 * seg.duration / orbit.period))
+        t = np.linspace(seg.t_start, seg.t_end, n)
+        v = np.array([seg.dense(ti)[0] for ti in t])
+        color = MODE_COLORS[modes.index(seg.mode) % len(MODE_COLORS)]
+        ax.plot(t, v, color=color, lw=2, solid_capstyle="butt", zorder=3)
+        name = seg.triplet or "?"
+        if seg.duration < SHORT * orbit.period:     # visible however short
+            mid = 0.5 * (seg.t_start + seg.t_end)
+            ax.plot([mid], [seg.dense(mid)[0]], "o", ms=6, mfc=color, mec="k", mew=0.7,
+                    zorder=4)
+            name = f"{name} (Δt = {seg.duration:.2g})"
+        labels.append(SegmentLabel(ax, name, t, v))
     for t_sw in orbit.switch_times:
-        ax.axvline(t_sw, color="0.8", lw=0.8, zorder=0)
-    ax.axhline(0, color="k", lw=0.6)
-    ax.set_xlim(0, orbit.period)
-    ax.set_xticks(np.linspace(0, orbit.period, 5))
-    ax.set_xticklabels(["0", "π/2", "π", "3π/2", "2π"])
+        ax.axvline(t_sw, color="0.82", lw=0.8, zorder=0)
+    ax.axhline(0, color="k", lw=0.6, zorder=1)
+    ax.set_xlim(0, lims.t_v)
+    ax.set_ylim(*lims.v)
+    _time_ticks(ax, lims.t_v)
     ax.set_xlabel("t")
-    ax.set_ylabel("v = dx/dt")
-    ax.legend(loc="best", fontsize=8)
-    p = orbit.params
-    head = title or ", ".join(f"{k} = {v:.4g}" for k, v in p.items())
-    outs = ", ".join(f"{k} = {v:.6g}" for k, v in orbit.outputs.items())
-    ax.set_title(f"{head}\n{orbit.orbit_type}: {{{', '.join(orbit.signature)}}}, {outs}",
-                 fontsize=10)
+    ax.set_ylabel(orbit.system.states[0].name)
+    head = title or ", ".join(f"{display_name(k)} = {v:.4g}" for k, v in orbit.params.items())
+    outs = ", ".join(f"{k} = {v:.4g}" for k, v in orbit.outputs.items())
+    ax.set_title(f"{head}\n{orbit.orbit_type}: {{{', '.join(orbit.signature)}}}   {outs}",
+                 fontsize=9.5)
     if periods:
-        ax2 = axes[1]
-        t = np.linspace(0, periods * orbit.period, 200 * periods)
-        ax2.plot(t, orbit.displacement(t), color="k", lw=1.5)
-        q = next(iter(orbit.system.quadratures))
-        ax2.plot(t, orbit.mean(q) * t, color="0.5", ls="--", lw=1, label=f"mean rate of {q} × t")
-        ax2.set_xlabel("t")
-        ax2.set_ylabel("x")
-        ax2.set_xlim(0, t[-1])
-        ax2.legend(loc="best", fontsize=8)
-        ax2.set_title(f"progression over {periods} periods", fontsize=10)
+        _draw_progression(axes[1], orbit, periods, lims)
     elif len(axes) > 1:
         axes[1].axis("off")
+    return labels
 
 
-def plot_plane(record: dict, out_dir, path) -> None:
+def _draw_progression(ax, orbit, periods: int, lims: OrbitAxes) -> None:
+    t = np.linspace(0, periods * orbit.period, 200 * periods)
+    q = next(iter(orbit.system.quadratures))
+    ax.plot(t, orbit.displacement(t), color="k", lw=1.5)
+    ax.plot(t, orbit.mean(q) * t, color="0.5", ls="--", lw=1)
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xlim(0, lims.t_x)
+    ax.set_ylim(*lims.x)
+    _time_ticks(ax, lims.t_x)
+    ax.set_xlabel("t")
+    ax.set_ylabel(q)
+    ax.set_title(f"{q}(t) over {periods} periods", fontsize=9.5)
+
+
+def _mode_legend(fig, orbits: list, progression: bool) -> None:
+    modes = list(dict.fromkeys(m for o in orbits for m in o.system.modes))
+    used = {s.mode for o in orbits for s in o.segments}
+    handles = [Line2D([], [], color=MODE_COLORS[k % len(MODE_COLORS)], lw=2, label=m)
+               for k, m in enumerate(modes) if m in used]
+    if any(s.duration < SHORT * o.period for o in orbits for s in o.segments):
+        handles.append(Line2D([], [], ls="", marker="o", mfc="0.7", mec="k",
+                              label=f"segment shorter than {SHORT:.0%} of the period"))
+    if progression:
+        q = next(iter(orbits[0].system.quadratures))
+        handles.append(Line2D([], [], color="0.5", ls="--", lw=1, label=f"mean rate of {q} × t"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8.5,
+               frameon=False)
+
+
+def _place_orbit_labels(fig, pending: list) -> None:
+    renderer = fig.canvas.get_renderer()
+    crowds = {}
+    for lab in pending:
+        if lab.ax not in crowds:
+            crowds[lab.ax] = Crowd(lab.ax, renderer)
+            crowds[lab.ax].add_curves([(p.t, p.v) for p in pending if p.ax is lab.ax])
+    for lab in pending:
+        crowd = crowds[lab.ax]
+        P = crowd.to_px(lab.t, lab.v)
+        place(crowd, lab.text, along_curve(P, (4, 9, 16, 26, 40)), leader_from=14,
+              fontsize=8.5, zorder=5)
+
+
+def _time_ticks(ax, t_max: float) -> None:
+    """Ticks in units of pi when ``t_max`` is a multiple of pi/4, else the default."""
+    q = t_max / np.pi
+    if not np.isclose(q * 4, round(q * 4), rtol=0, atol=1e-9) or q <= 0:
+        return
+    step = 0.25
+    while q / step > 6:
+        step *= 2
+    ticks = np.arange(0, q + 1e-9, step)
+    ax.xaxis.set_major_locator(FixedLocator(ticks * np.pi))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: _pi_label(x / np.pi)))
+
+
+def _pi_label(q: float) -> str:
+    f = Fraction(q).limit_denominator(8)
+    if f == 0:
+        return "0"
+    num = {1: "", -1: "-"}.get(f.numerator, str(f.numerator))
+    return f"{num}π" if f.denominator == 1 else f"{num}π/{f.denominator}"
+
+
+# ------------------------------------------------------------------ planes
+@dataclass
+class CurveArt:
+    name: str
+    color: str
+    pieces: list
+    label_at: tuple | None = None
+
+
+@dataclass
+class PlaneArt:
+    """What :func:`draw_plane` drew and what its labels must avoid."""
+
+    ax: object
+    curves: list = field(default_factory=list)
+    specials: list = field(default_factory=list)     # (kind, x, y)
+    regions: object = None                           # shading.RegionMap or None
+    region_labels: list = field(default_factory=list)
+    drift: bool = False
+
+
+@dataclass
+class PlaneFigure:
+    """A written plane figure: its files, the labels that found no free place, and
+    the curve-bounded areas left unshaded (no classified point inside)."""
+
+    files: list
+    crowded: list
+    unshaded: int
+
+    def notes(self) -> dict:
+        """For run.json: what a reader of the figure should know."""
+        return {"crowded_labels": self.crowded, "unshaded_regions": self.unshaded}
+
+
+def plot_plane(record: dict, out_dir, path, formats=None) -> PlaneFigure:
     """The curves of a run in its parameter plane, labelled by branch name."""
-    fig, ax = plt.subplots(figsize=(7.5, 5.2))
-    draw_plane(ax, record, out_dir)
+    paths = figure_paths(path, formats)
+    fig, ax = plt.subplots(figsize=(9.2, 5.4))
+    colors = region_colors([record])
+    art = draw_plane(ax, record, out_dir, colors)
+    ax.legend(handles=legend_handles([art], colors), loc="upper left",
+              bbox_to_anchor=(1.02, 1.0), borderaxespad=0, fontsize=8, frameon=False)
     fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
+    crowded = label_plane(art, fig.canvas.get_renderer())
+    files = save(fig, paths[0], [p.suffix[1:] for p in paths])
+    return PlaneFigure(files, crowded, _unshaded(art))
 
 
-def plot_panels(records: list, dirs: list, path, title: str) -> None:
-    """Panels of a multi-panel figure side by side."""
-    fig, axes = plt.subplots(1, len(records), figsize=(5.6 * len(records), 4.6), squeeze=False)
-    for ax, rec, d in zip(axes[0], records, dirs):
-        draw_plane(ax, rec, d)
+def plot_panels(records: list, dirs: list, path, title: str, formats=None) -> PlaneFigure:
+    """Panels of a multi-panel figure side by side, one legend below them."""
+    paths = figure_paths(path, formats)
+    fig, axes = plt.subplots(1, len(records), figsize=(5.4 * len(records), 5.0), squeeze=False)
+    colors = region_colors(records)
+    arts = [draw_plane(ax, rec, d, colors) for ax, rec, d in zip(axes[0], records, dirs)]
+    handles = legend_handles(arts, colors)
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 8), fontsize=8,
+               frameon=False)
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
+    nrows_legend = (len(handles) + 7) // 8
+    fig.tight_layout(rect=(0, 0.045 * nrows_legend + 0.01, 1, 1))
+    renderer = fig.canvas.get_renderer()
+    crowded = [c for art in arts for c in label_plane(art, renderer)]
+    files = save(fig, paths[0], [p.suffix[1:] for p in paths])
+    return PlaneFigure(files, crowded, sum(_unshaded(a) for a in arts))
 
 
-def draw_plane(ax, record: dict, out_dir) -> None:
-    import csv
-    from pathlib import Path
+def _unshaded(art: PlaneArt) -> int:
+    return art.regions.unseeded if art.regions is not None else 0
 
+
+def region_colors(records: list) -> dict:
+    """One colour per region type over all panels (the same type, the same colour)."""
+    kinds = sorted({s.kind for rec in records for s in seeds_of(rec)} - {"?"} - set(DRIFT))
+    colors = {k: REGION_PALETTE[i % len(REGION_PALETTE)] for i, k in enumerate(kinds)}
+    colors.update({k: c for k, (c, _) in DRIFT.items()})
+    return colors
+
+
+def seeds_of(record: dict) -> list:
+    """The classified points of a run: its verification grid, or its region samples."""
+    d = record.get("discovery")
+    if d:
+        return [Seed(x, y, t) for y, row in zip(d["ys"], d["types"])
+                for x, t in zip(d["xs"], row)]
+    return [Seed(s["x"], s["y"], s["type"]) for s in record.get("region_samples", [])]
+
+
+def plane_box(record: dict) -> Box:
+    """The run's box; x is periodic when its parameter is and the box spans a period."""
+    from ..systems import resolve
     plane = record["plane"]
-    xn, yn = plane["x"]["name"], plane["y"]["name"]
-    if record.get("discovery"):
-        _regions(ax, record["discovery"])
-    for k, br in enumerate(record["branches"]):
+    xn = plane["x"]["name"]
+    x0, x1 = plane["x"]["min"], plane["x"]["max"]
+    periodic = False
+    try:
+        var = next(v for v in resolve(record.get("system", "vds")).parameters if v.name == xn)
+        periodic = isinstance(var.domain, Periodic) and np.isclose(x1 - x0, var.domain.period)
+    except (VdbvpError, StopIteration):
+        pass                         # an unknown system: draw without the wrap
+    return Box(x0, x1, plane["y"]["min"], plane["y"]["max"], bool(periodic))
+
+
+def read_curves(record: dict, out_dir, box: Box) -> list:
+    """Each branch's CSV as (branch record, rows, pieces to draw)."""
+    xn, yn = record["plane"]["x"]["name"], record["plane"]["y"]["name"]
+    out = []
+    for br in record["branches"]:
         with open(Path(out_dir) / br["csv"]) as f:
             rows = list(csv.DictReader(f))
         x = np.array([float(r[xn]) for r in rows])
         y = np.array([float(r[yn]) for r in rows])
+        out.append((br, rows, split_polyline(x, y, box)))
+    return out
+
+
+def draw_plane(ax, record: dict, out_dir, colors: dict | None = None) -> PlaneArt:
+    """Shaded regions, curves and special points of one run; the names are placed
+    later by :func:`label_plane`, once the layout is final."""
+    plane = record["plane"]
+    xn, yn = plane["x"]["name"], plane["y"]["name"]
+    box = plane_box(record)
+    curves = read_curves(record, out_dir, box)
+    art = PlaneArt(ax)
+    seeds = seeds_of(record)
+    if seeds:
+        art.regions = region_map([p for _, _, ps in curves for p in ps], box, seeds)
+        art.drift = bool(art.regions.kinds) and set(art.regions.kinds) <= set(DRIFT)
+        _shade(ax, art.regions, colors or region_colors([record]))
+        bad = [s for s in seeds if s.kind == "?"]
+        if bad:
+            ax.plot([s.x for s in bad], [s.y for s in bad], ls="", marker="x", ms=4,
+                    color="0.35", zorder=2)
+            art.specials += [("?", s.x, s.y) for s in bad]
+    for k, (br, rows, pieces) in enumerate(curves):
         color = f"C{k % 10}"
-        cuts = np.where(np.abs(np.diff(x)) > 0.5 * (plane["x"]["max"] - plane["x"]["min"]))[0] + 1
-        for idx in np.split(np.arange(len(x)), cuts):
-            ax.plot(x[idx], y[idx], color=color, lw=1.8)
-        sp = [r for r in rows if r["label"] and r["label"] != "EP"]
-        for r in sp:
-            ax.plot(float(r[xn]), float(r[yn]), "o", ms=3.5, color=color)
-        m = len(x) // 2
-        where = (br["label_at"]["x"], br["label_at"]["y"]) if br.get("label_at") else (x[m], y[m])
-        ax.annotate(br["name"], where, textcoords="offset points", xytext=(4, 4),
-                    color=color, fontsize=10, fontweight="bold")
-    ax.set_xlim(plane["x"]["min"], plane["x"]["max"])
-    ax.set_ylim(plane["y"]["min"], plane["y"]["max"])
-    if xn == "phi":
-        ax.set_xticks(np.linspace(0, 2 * np.pi, 5))
-        ax.set_xticklabels(["0", "π/2", "π", "3π/2", "2π"])
-    names = {"phi": "φ", "eps": "ε", "alpha": "α"}
-    ax.set_xlabel(names.get(xn, xn))
-    ax.set_ylabel(names.get(yn, yn))
-    fixed = ", ".join(f"{names.get(k, k)} = {v:.4g}" for k, v in record["fixed"].items())
+        for x, y in pieces:
+            ax.plot(x, y, color=color, lw=1.8, zorder=3, solid_capstyle="round")
+        at = br.get("label_at")
+        art.curves.append(CurveArt(br["name"], color, pieces, (at["x"], at["y"]) if at else None))
+        for sp in br.get("special_points", []):
+            if sp["type"] == "EP" and not sp.get("terminal", True):
+                continue                 # the start of a direction is not worth a marker
+            art.specials.append((sp["type"], float(sp[xn]), float(sp[yn])))
+    for kind in dict.fromkeys(k for k, _, _ in art.specials):
+        if kind == "?":
+            continue
+        m, ms, face = MARKERS.get(kind, ("o", 6, "white"))
+        pts = np.array([(x, y) for k, x, y in art.specials if k == kind])
+        ax.plot(pts[:, 0], pts[:, 1], ls="", marker=m, ms=ms, mfc=face, mec="k", mew=0.8,
+                zorder=5 if kind != "EP" else 4, clip_on=False)
+    _plane_axes(ax, record, box)
+    return art
+
+
+def _plane_axes(ax, record: dict, box: Box) -> None:
+    plane = record["plane"]
+    xn, yn = plane["x"]["name"], plane["y"]["name"]
+    ax.set_xlim(box.x0, box.x1)
+    ax.set_ylim(box.y0, box.y1)
+    if box.periodic_x and box.x0 == 0:
+        _time_ticks(ax, box.x1)
+    ax.set_xlabel(display_name(xn))
+    ax.set_ylabel(display_name(yn))
+    fixed = ", ".join(f"{display_name(k)} = {v:.4g}" for k, v in record["fixed"].items())
     ax.set_title(f"{record.get('title') or record['problem']} ({fixed})", fontsize=10)
-    ax.grid(alpha=0.3)
+    ax.grid(alpha=0.25, lw=0.5, zorder=1)
 
 
-REGION_COLORS = {"E1": "#fde0dd", "E2": "#deebf7", "E3": "#e5f5e0", "E4": "#fff7bc",
-                 "E5": "#efedf5", "E6": "#f0f0f0",
-                 "forward": "#fde0dd", "backward": "#deebf7", "zero": "#ffffff"}
+def _shade(ax, rmap, colors: dict) -> None:
+    """Each type as filled contours of the raster (polygons), edge-stroked in its own
+    colour so neighbouring polygons leave no hairline between them."""
+    xc, yc = rmap.centres()
+    b = rmap.box
+    X = np.concatenate([[b.x0], xc, [b.x1]])
+    Y = np.concatenate([[b.y0], yc, [b.y1]])
+    img = np.pad(rmap.image, 1, mode="edge")
+    for k, kind in enumerate(rmap.kinds):
+        mask = (img == k).astype(float)
+        if not mask.any():
+            continue
+        color = colors.get(kind, "#eeeeee")
+        cs = ax.contourf(X, Y, mask, levels=[0.5, 1.5], colors=[color], zorder=0)
+        cs.set_edgecolor(color)
+        cs.set_linewidth(0.4)
 
 
-def _regions(ax, d: dict) -> None:
-    """Shade the verification grid by orbit type and name each connected region."""
-    from matplotlib.colors import ListedColormap
-    xs, ys, T = np.array(d["xs"]), np.array(d["ys"]), np.array(d["types"], dtype=object)
-    kinds = sorted(set(T.ravel()))
-    index = {k: i for i, k in enumerate(kinds)}
-    img = np.vectorize(index.get)(T)
-    cmap = ListedColormap([REGION_COLORS.get(k, "#ffffff") for k in kinds])
-    dx, dy = xs[1] - xs[0], ys[1] - ys[0]
-    ax.imshow(img, origin="lower", aspect="auto", cmap=cmap, vmin=-0.5, vmax=len(kinds) - 0.5,
-              extent=(xs[0] - dx / 2, xs[-1] + dx / 2, ys[0] - dy / 2, ys[-1] + dy / 2),
-              interpolation="nearest", zorder=0)
-    for r in d["regions"]:
-        if r["cells"] >= 4:
-            label = {"forward": "forward\nv̄ > 0", "backward": "backward\nv̄ < 0"}.get(
-                r["type"], r["type"].replace("other: ", "").replace("-", "\n"))
-            ax.text(r["x"], r["y"], label,
-                    ha="center", va="center", fontsize=11, color="0.25", zorder=1)
+def region_name(kind: str) -> str:
+    if kind in DRIFT:
+        return DRIFT[kind][1]
+    return kind.replace("other: ", "")
+
+
+def legend_handles(arts: list, colors: dict) -> list:
+    """Region types, special point kinds (in PointKind order) and unclassified points."""
+    handles = []
+    kinds = [k for a in arts if a.regions is not None for k in a.regions.kinds]
+    for k in dict.fromkeys(sorted(kinds, key=lambda k: (k in DRIFT, k))):
+        handles.append(Patch(facecolor=colors.get(k, "#eeeeee"), edgecolor="0.6", lw=0.5,
+                             label=region_name(k)))
+    if any(_unshaded(a) for a in arts):
+        handles.append(Patch(facecolor="white", edgecolor="0.6", lw=0.5,
+                             label="no classified point inside"))
+    present = {k for a in arts for k, _, _ in a.specials}
+    for kind in PointKind:
+        if kind.name in present:
+            m, ms, face = MARKERS.get(kind.name, ("o", 6, "white"))
+            handles.append(Line2D([], [], ls="", marker=m, ms=ms, mfc=face, mec="k", mew=0.8,
+                                  label=f"{kind.name}  {kind.value.split(':')[0]}"))
+    for kind in sorted(present - {k.name for k in PointKind} - {"?"}):
+        handles.append(Line2D([], [], ls="", marker="o", ms=6, mfc="white", mec="k",
+                              label=kind))
+    if "?" in present:
+        handles.append(Line2D([], [], ls="", marker="x", ms=4, color="0.35",
+                              label="grid point not classified"))
+    return handles
+
+
+def label_plane(art: PlaneArt, renderer) -> list:
+    """Region names deep inside their regions, then branch names beside their curves,
+    none on a curve, a marker or another name; returns the names that found no
+    free place (drawn where they collide least)."""
+    ax = art.ax
+    crowd = Crowd(ax, renderer)
+    crowd.add_curves([p for c in art.curves for p in c.pieces])
+    pt = ax.figure.dpi / 72.0
+    if art.specials:
+        sx, sy = np.array([(x, y) for _, x, y in art.specials]).T
+        crowd.add_markers(sx, sy, 4 * pt)
+    crowded = []
+    if art.regions is not None:
+        for kind, mask in art.regions.patches():
+            if mask.mean() < 0.004:
+                continue
+            placed = _region_label(crowd, art.regions, kind, mask)
+            art.region_labels.append(placed)
+            if not placed.clean:
+                crowded.append(placed.text)
+    for c in art.curves:
+        if not c.pieces:
+            continue
+        x, y = max(c.pieces, key=lambda p: len(p[0]))
+        P = crowd.to_px(x, y)
+        prefer = 0.5
+        if c.label_at is not None and len(P) > 1:
+            q = crowd.to_px(*c.label_at)[0]
+            s = np.concatenate([[0], np.cumsum(np.hypot(*np.diff(P, axis=0).T))])
+            prefer = s[np.argmin(np.hypot(*(P - q).T))] / max(s[-1], 1e-12)
+        gaps = [g * pt for g in (3, 7, 13, 22, 34)]
+        placed = place(crowd, c.name, along_curve(P, gaps, prefer), leader_from=11 * pt,
+                       color=c.color, fontsize=10, fontweight="bold", zorder=6)
+        if not placed.clean:
+            crowded.append(placed.text)
+    return crowded
+
+
+def _region_label(crowd: Crowd, rmap, kind: str, mask: np.ndarray):
+    """A region's name at the points deepest inside it (in display distance)."""
+    ny, nx = mask.shape
+    a = crowd.area
+    depth = ndimage.distance_transform_edt(np.pad(mask, 1),
+                                           sampling=(a.height / ny, a.width / nx))[1:-1, 1:-1]
+    xc, yc = rmap.centres()
+    pts = []
+    for _ in range(12):
+        j, i = np.unravel_index(np.argmax(depth), depth.shape)
+        if depth[j, i] <= 0:
+            break
+        pts.append(crowd.to_px(xc[i], yc[j])[0])
+        jj, ii = np.ogrid[:ny, :nx]
+        depth[((jj - j) * a.height / ny) ** 2 + ((ii - i) * a.width / nx) ** 2
+              <= (0.5 * depth[j, i]) ** 2] = 0
+    placed = None
+    for size in (11, 8.5):
+        if placed is not None:
+            placed.artist.remove()
+            crowd.boxes.pop()
+        placed = place(crowd, region_name(kind), around(pts), fontsize=size, color="0.2",
+                       zorder=2)
+        if placed.clean:
+            break
+    return placed
+
+
+def region_samples(record: dict, out_dir, system, drift: str | None = None) -> list:
+    """For a run without a type grid: a few classified points deep inside every
+    curve-bounded area (orbit type, or drift direction when ``drift`` names the mean
+    output), so its figure can shade the regions. A failed simulation is "?"."""
+    from .discover import classify
+    from .shading import sample_points
+    box = plane_box(record)
+    pieces = [p for _, _, ps in read_curves(record, out_dir, box) for p in ps]
+    xn, yn = record["plane"]["x"]["name"], record["plane"]["y"]["name"]
+    out = []
+    for x, y in sample_points(pieces, box):
+        kind, error = classify(system, dict(record["fixed"], **{xn: x, yn: y}), drift)
+        out.append({"x": x, "y": y, "type": kind, **({"error": error} if error else {})})
+    return out

@@ -1,0 +1,253 @@
+"""Regions of a parameter plane as areas bounded by the computed curves and the box.
+
+The curves are drawn thick on a fine raster of the box; the rest of the box falls
+into connected components, each bounded by curves and box faces (a periodic x axis
+joins its two faces). A component takes its orbit type from the classified points
+inside it (the verification grid of a discover run, or samples): where those points
+disagree, a curve is missing there and the component is split between them by
+nearest point, so shading never crosses a computed curve and never hides a
+classified point. A component with no classified point is left unshaded and counted.
+The figure draws each type as filled contours of this raster: polygons.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+
+@dataclass(frozen=True)
+class Box:
+    """The plane's box; ``periodic_x``: the faces x0 and x1 are the same line."""
+
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+    periodic_x: bool = False
+
+    @property
+    def width(self) -> float:
+        return self.x1 - self.x0
+
+    @property
+    def height(self) -> float:
+        return self.y1 - self.y0
+
+
+@dataclass(frozen=True)
+class Seed:
+    """A classified point of the plane."""
+
+    x: float
+    y: float
+    kind: str
+
+
+@dataclass
+class RegionMap:
+    """Types on a raster of the box: ``image[j, i]`` indexes ``kinds`` (-1: unshaded)
+    at pixel centre (xc[i], yc[j]); ``component`` numbers the curve-bounded areas
+    (0 on the drawn curves)."""
+
+    box: Box
+    kinds: list
+    image: np.ndarray
+    component: np.ndarray
+    n_components: int
+    unseeded: int              # components without a classified point (unshaded)
+    seeds_on_curves: int       # classified points that fall on a drawn curve (not used)
+
+    @property
+    def shape(self) -> tuple:
+        return self.image.shape
+
+    def centres(self) -> tuple:
+        ny, nx = self.image.shape
+        b = self.box
+        return (b.x0 + (np.arange(nx) + 0.5) * b.width / nx,
+                b.y0 + (np.arange(ny) + 0.5) * b.height / ny)
+
+    def pixel(self, x: float, y: float) -> tuple:
+        return _pixel(self.box, self.image.shape, x, y)
+
+    def kind_at(self, x: float, y: float) -> str | None:
+        j, i = self.pixel(x, y)
+        k = self.image[j, i]
+        return self.kinds[k] if k >= 0 else None
+
+    def patches(self) -> list:
+        """Connected areas of one type: [(kind, mask)], the largest first."""
+        out = []
+        for k, kind in enumerate(self.kinds):
+            lab, n = _label(self.image == k, self.box.periodic_x)
+            out += [(kind, lab == c) for c in range(1, n + 1)]
+        return sorted(out, key=lambda p: -p[1].sum())
+
+
+def split_polyline(x, y, box: Box) -> list:
+    """A curve's points as pieces to draw: cut where it wraps across a periodic x
+    face, with the crossing point added on both faces (so no gap opens at the face)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if len(x) == 0:
+        return []
+    if not box.periodic_x:
+        return [(x, y)]
+    pieces = []
+    xs, ys = [x[0]], [y[0]]
+    for k in range(1, len(x)):
+        dx = x[k] - x[k - 1]
+        if abs(dx) > 0.5 * box.width:              # wrapped between k-1 and k
+            shift = -box.width if dx > 0 else box.width
+            xe = box.x1 if shift > 0 else box.x0    # face the curve leaves through
+            f = (xe - x[k - 1]) / (x[k] + shift - x[k - 1])
+            ye = y[k - 1] + f * (y[k] - y[k - 1])
+            xs.append(xe), ys.append(ye)
+            pieces.append((np.array(xs), np.array(ys)))
+            xs, ys = [box.x0 if shift > 0 else box.x1], [ye]
+        xs.append(x[k]), ys.append(y[k])
+    pieces.append((np.array(xs), np.array(ys)))
+    return pieces
+
+
+def region_map(pieces: list, box: Box, seeds: list, shape=(400, 640),
+               wall: int = 2) -> RegionMap:
+    """Classify the raster of ``box`` into curve-bounded, typed areas.
+
+    ``pieces``: polylines [(x, y)] already split by :func:`split_polyline`;
+    ``seeds``: classified points (a "?" kind is not a type and is ignored);
+    ``wall``: half-width in pixels of the drawn curves (closes gaps below it)."""
+    walls = rasterise(pieces, box, shape, wall)
+    comp, n = _label(~walls, box.periodic_x)
+    kinds = sorted({s.kind for s in seeds if s.kind != "?"})
+    index = {k: i for i, k in enumerate(kinds)}
+    by_comp: dict = {}
+    on_curves = 0
+    for s in seeds:
+        if s.kind == "?":
+            continue
+        c = comp[_pixel(box, shape, s.x, s.y)]
+        if c == 0:
+            on_curves += 1
+            continue
+        by_comp.setdefault(int(c), []).append(s)
+    image = np.full(shape, -1, dtype=int)
+    for c, group in by_comp.items():
+        _fill_component(image, comp == c, group, index, box)
+    _fill_walls(image, walls, wall)
+    return RegionMap(box, kinds, image, comp, n, n - len(by_comp), on_curves)
+
+
+def rasterise(pieces: list, box: Box, shape: tuple, wall: int) -> np.ndarray:
+    """Pixels within ``wall`` pixels of a curve."""
+    ny, nx = shape
+    mask = np.zeros(shape, dtype=bool)
+    for x, y in pieces:
+        u = (np.asarray(x) - box.x0) / box.width * nx - 0.5
+        v = (np.asarray(y) - box.y0) / box.height * ny - 0.5
+        if len(u) == 1:
+            pu, pv = u, v
+        else:
+            du, dv = np.diff(u), np.diff(v)
+            n = np.maximum(1, np.ceil(2 * np.maximum(abs(du), abs(dv)))).astype(int)
+            seg = np.repeat(np.arange(len(n)), n)
+            frac = (np.arange(n.sum()) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
+            pu = np.append(u[seg] + frac * du[seg], u[-1])
+            pv = np.append(v[seg] + frac * dv[seg], v[-1])
+        i = np.clip(np.rint(pu).astype(int), 0, nx - 1)
+        j = np.clip(np.rint(pv).astype(int), 0, ny - 1)
+        mask[j, i] = True
+    r = np.arange(-wall, wall + 1)
+    disk = (r[:, None] ** 2 + r[None, :] ** 2) <= wall * wall + wall
+    if box.periodic_x:       # the drawn width wraps across the face
+        padded = np.pad(mask, ((0, 0), (wall, wall)), mode="wrap")
+        return ndimage.binary_dilation(padded, structure=disk)[:, wall:-wall]
+    return ndimage.binary_dilation(mask, structure=disk)
+
+
+def sample_points(pieces: list, box: Box, per_component: int = 3, shape=(200, 320),
+                  min_pixels: int = 30) -> list:
+    """Points deep inside each curve-bounded component (for runs without a grid):
+    [(x, y)], up to ``per_component`` each, spread apart. Components smaller than
+    ``min_pixels`` get none (they stay unshaded and are counted)."""
+    walls = rasterise(pieces, box, shape, 1)
+    comp, n = _label(~walls, box.periodic_x)
+    ny, nx = shape
+    pts = []
+    for c in range(1, n + 1):
+        mask = comp == c
+        if mask.sum() < min_pixels:
+            continue
+        depth = ndimage.distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
+        for _ in range(per_component):
+            j, i = np.unravel_index(np.argmax(depth), shape)
+            if depth[j, i] < 2:
+                break
+            pts.append((box.x0 + (i + 0.5) * box.width / nx,
+                        box.y0 + (j + 0.5) * box.height / ny))
+            jj, ii = np.ogrid[:ny, :nx]
+            depth[(jj - j) ** 2 + (ii - i) ** 2 <= (1.5 * depth[j, i]) ** 2] = 0
+    return pts
+
+
+def _pixel(box: Box, shape: tuple, x: float, y: float) -> tuple:
+    ny, nx = shape
+    i = int(np.clip(np.floor((x - box.x0) / box.width * nx), 0, nx - 1))
+    j = int(np.clip(np.floor((y - box.y0) / box.height * ny), 0, ny - 1))
+    return j, i
+
+
+def _label(mask: np.ndarray, periodic_x: bool) -> tuple:
+    """Connected components (4-neighbours: a diagonal curve blocks), joined across
+    the x faces when x is periodic; labels 1..n, 0 outside ``mask``."""
+    lab, n = ndimage.label(mask)
+    if not periodic_x or n == 0:
+        return lab, n
+    parent = np.arange(n + 1)
+
+    def root(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+    for a, b in zip(lab[:, 0], lab[:, -1]):
+        if a and b:
+            ra, rb = root(a), root(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+    roots = np.array([root(a) for a in range(n + 1)])
+    uniq, dense = np.unique(roots, return_inverse=True)   # 0 stays 0 (it is its own root)
+    return dense.reshape(-1)[lab], len(uniq) - 1
+
+
+def _fill_component(image, mask, group: list, index: dict, box: Box) -> None:
+    kinds = {s.kind for s in group}
+    if len(kinds) == 1:
+        image[mask] = index[group[0].kind]
+        return
+    # A missing curve: split the component by nearest classified point (in box units).
+    pts = np.array([((s.x - box.x0) / box.width, (s.y - box.y0) / box.height)
+                    for s in group])
+    labels = np.array([index[s.kind] for s in group])
+    if box.periodic_x:
+        pts = np.vstack([pts, pts + [1, 0], pts - [1, 0]])
+        labels = np.tile(labels, 3)
+    ny, nx = image.shape
+    j, i = np.nonzero(mask)
+    q = np.column_stack([(i + 0.5) / nx, (j + 0.5) / ny])
+    _, nearest = cKDTree(pts).query(q)
+    image[j, i] = labels[nearest]
+
+
+def _fill_walls(image, walls, wall: int) -> None:
+    """The drawn curves' pixels take the type of the nearest shaded pixel, so the
+    shading meets the curve's centre line instead of stopping short of it."""
+    unset = image < 0
+    if not unset.any() or unset.all():
+        return
+    dist, (jj, ii) = ndimage.distance_transform_edt(unset, return_indices=True)
+    fill = walls & (dist <= wall + 1)
+    image[fill] = image[jj[fill], ii[fill]]
