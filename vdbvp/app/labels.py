@@ -58,9 +58,10 @@ class Crowd:
         cy = min(max(centre[1], a.y0 + h / 2 + PAD), a.y1 - h / 2 - PAD)
         return np.array([cx, cy])
 
-    def cost(self, bbox: Bbox) -> float:
+    def cost(self, bbox: Bbox, leader=None) -> float:
         """0 when ``bbox`` is free; 1 per curve pixel, 1000 per label it touches;
-        infinite when it leaves the axes."""
+        infinite when it leaves the axes. ``leader`` (anchor, centre): a leader line
+        also costs 1 per curve pixel it passes, away from its anchor."""
         a = self.area
         if bbox.x0 < a.x0 or bbox.x1 > a.x1 or bbox.y0 < a.y0 or bbox.y1 > a.y1:
             return np.inf
@@ -68,7 +69,14 @@ class Crowd:
         inside = ((P[:, 0] >= bbox.x0 - PAD) & (P[:, 0] <= bbox.x1 + PAD)
                   & (P[:, 1] >= bbox.y0 - PAD) & (P[:, 1] <= bbox.y1 + PAD))
         hits = sum(1 for b in self.boxes if _overlap(b, bbox, PAD))
-        return float(inside.sum()) + 1000.0 * hits
+        crossed = 0
+        if leader is not None and len(P):
+            A, C = np.asarray(leader[0], float), np.asarray(leader[1], float)
+            d = C - A
+            f = np.clip(((P - A) @ d) / max(d @ d, 1e-12), 0, 1)
+            near = np.hypot(*(A + f[:, None] * d - P).T) < 1.5
+            crossed = int((near & (np.hypot(*(P - A).T) > 3 * PAD)).sum())
+        return float(inside.sum()) + 1000.0 * hits + crossed
 
 
 def densify(P: np.ndarray, spacing: float) -> np.ndarray:
@@ -97,7 +105,8 @@ def place(crowd: Crowd, text: str, candidates, leader_from: float = np.inf,
     for centre, anchor in candidates(w, h) if callable(candidates) else candidates:
         centre = crowd.clamp(centre, w, h)
         box = Bbox.from_bounds(centre[0] - w / 2, centre[1] - h / 2, w, h)
-        c = crowd.cost(box)
+        far = anchor is not None and np.hypot(*np.subtract(centre, anchor)) > leader_from
+        c = crowd.cost(box, (anchor, centre) if far else None)
         if best is None or c < best[0]:
             best = (c, centre, anchor, box)
         if c == 0:
@@ -122,7 +131,8 @@ def place(crowd: Crowd, text: str, candidates, leader_from: float = np.inf,
 
 def along_curve(P: np.ndarray, gaps_px, prefer: float = 0.5, fractions: int = 15):
     """Candidates beside a display polyline ``P``: at arclength fractions nearest
-    ``prefer`` first, on either side, at each gap (nearest gap first)."""
+    ``prefer`` first, on either side, then beyond its two ends, at each gap
+    (nearest gap first)."""
     d = np.diff(P, axis=0)
     ds = np.hypot(d[:, 0], d[:, 1])
     s = np.concatenate([[0], np.cumsum(ds)])
@@ -144,6 +154,11 @@ def along_curve(P: np.ndarray, gaps_px, prefer: float = 0.5, fractions: int = 15
                 half = 0.5 * (abs(n[0]) * w + abs(n[1]) * h)
                 for side in (1, -1):
                     yield p + side * n * (gap + half), p
+            for end, k in ((P[0], 0), (P[-1], len(ds) - 1)):
+                t = d[k] / ds[k] if ds[k] > 0 else np.array([1.0, 0.0])
+                t = -t if k == 0 else t
+                half = 0.5 * (abs(t[0]) * w + abs(t[1]) * h)
+                yield end + t * (gap + half), end
     return gen
 
 

@@ -46,7 +46,7 @@ GREEK = {"alpha": "α", "beta": "β", "gamma": "γ", "delta": "δ", "eps": "ε",
 MARKERS = {             # kind: (marker, size, face colour); edges are black
     "CS": ("o", 6, "white"), "AS": ("s", 6, "gold"), "GS": ("D", 5.5, "orchid"),
     "SS": ("^", 7, "deepskyblue"), "C2": ("*", 11, "black"), "FP": ("v", 7, "orange"),
-    "SV": ("X", 7, "tomato"), "UZ": ("P", 7, "limegreen"), "MX": ("X", 8, "red"),
+    "SV": ("X", 7, "tomato"), "UZ": ("P", 7, "limegreen"), "MX": ("x", 8, "red"),
     "TG": ("<", 7, "white"), "PD": ("h", 7, "white"), "NS": ("H", 7, "white"),
     "BP": ("p", 7, "white"), "ST": ("d", 7, "white"), "EP": ("o", 4, "0.6")}
 
@@ -117,26 +117,26 @@ def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None
     """v(t) over one period, segments coloured by mode; x(t) over ``periods`` periods.
     The format is the suffix of ``path`` unless ``formats`` are given."""
     paths = figure_paths(path, formats)      # a bad name fails before any drawing
-    nrows = 2 if periods else 1
-    fig, axes = plt.subplots(nrows, 1, figsize=(7, 3.0 * nrows + 0.6), squeeze=False)
-    lims = orbit_axes([(orbit, periods)])
-    pending = draw_orbit(axes[:, 0], orbit, periods, title, lims)
-    _mode_legend(fig, [orbit], bool(periods))
-    fig.tight_layout(rect=(0, 0.07, 1, 1))
-    _place_orbit_labels(fig, pending)
-    return save(fig, paths[0], [p.suffix[1:] for p in paths])
+    return save(orbit_grid_figure([(orbit, periods, title)]), paths[0],
+                [p.suffix[1:] for p in paths])
 
 
 def plot_orbit_grid(items: list, path, title: str, formats=None) -> list:
     """Several orbits [(orbit, periods, title)] in a grid of panels sharing their axes."""
     paths = figure_paths(path, formats)
+    return save(orbit_grid_figure(items, title), paths[0], [p.suffix[1:] for p in paths])
+
+
+def orbit_grid_figure(items: list, title: str | None = None):
+    """The figure of :func:`plot_orbit_grid`: one column per orbit up to three, else two;
+    v(t) on top of x(t) for the orbits with ``periods``."""
     n = len(items)
     cols = n if n <= 3 else 2
     rows_per = 2 if any(p for _, p, _ in items) else 1
     nrow = (n + cols - 1) // cols
+    width = 7.0 if cols == 1 else 6.5 if cols == 2 else 5.4
     fig, axes = plt.subplots(nrow * rows_per, cols, squeeze=False,
-                             figsize=((6.5 if cols < 3 else 5.4) * cols,
-                                      2.9 * nrow * rows_per + 1.0))
+                             figsize=(width * cols, 2.9 * nrow * rows_per + 1.0))
     lims = orbit_axes([(o, p) for o, p, _ in items])
     pending = []
     for k, (orbit, periods, t) in enumerate(items):
@@ -146,11 +146,12 @@ def plot_orbit_grid(items: list, path, title: str, formats=None) -> list:
         r, c = divmod(k, cols)
         for ax in axes[r * rows_per:(r + 1) * rows_per, c]:
             ax.axis("off")
-    fig.suptitle(title, fontsize=12)
+    if title:
+        fig.suptitle(title, fontsize=12)
     _mode_legend(fig, [o for o, _, _ in items], rows_per == 2)
-    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.tight_layout(rect=(0, 0.35 / fig.get_figheight(), 1, 1))
     _place_orbit_labels(fig, pending)
-    return save(fig, paths[0], [p.suffix[1:] for p in paths])
+    return fig
 
 
 @dataclass
@@ -282,7 +283,9 @@ class PlaneArt:
     curves: list = field(default_factory=list)
     specials: list = field(default_factory=list)     # (kind, x, y)
     regions: object = None                           # shading.RegionMap or None
-    region_labels: list = field(default_factory=list)
+    shading: dict = field(default_factory=dict)      # type -> its filled contours
+    region_labels: list = field(default_factory=list)   # labels.Placed
+    curve_labels: list = field(default_factory=list)
     drift: bool = False
 
 
@@ -300,23 +303,43 @@ class PlaneFigure:
         return {"crowded_labels": self.crowded, "unshaded_regions": self.unshaded}
 
 
+@dataclass
+class PlaneDrawing:
+    """A plane figure before it is written: the figure, what each axes drew, and the
+    names that found no free place."""
+
+    fig: object
+    arts: list
+    crowded: list
+
+    def save(self, path, formats=None) -> PlaneFigure:
+        files = save(self.fig, path, formats)
+        return PlaneFigure(files, self.crowded, sum(_unshaded(a) for a in self.arts))
+
+
 def plot_plane(record: dict, out_dir, path, formats=None) -> PlaneFigure:
     """The curves of a run in its parameter plane, labelled by branch name."""
     paths = figure_paths(path, formats)
+    return plane_figure(record, out_dir).save(paths[0], [p.suffix[1:] for p in paths])
+
+
+def plot_panels(records: list, dirs: list, path, title: str, formats=None) -> PlaneFigure:
+    """Panels of a multi-panel figure side by side, one legend below them."""
+    paths = figure_paths(path, formats)
+    return panels_figure(records, dirs, title).save(paths[0], [p.suffix[1:] for p in paths])
+
+
+def plane_figure(record: dict, out_dir) -> PlaneDrawing:
     fig, ax = plt.subplots(figsize=(9.2, 5.4))
     colors = region_colors([record])
     art = draw_plane(ax, record, out_dir, colors)
     ax.legend(handles=legend_handles([art], colors), loc="upper left",
               bbox_to_anchor=(1.02, 1.0), borderaxespad=0, fontsize=8, frameon=False)
     fig.tight_layout()
-    crowded = label_plane(art, fig.canvas.get_renderer())
-    files = save(fig, paths[0], [p.suffix[1:] for p in paths])
-    return PlaneFigure(files, crowded, _unshaded(art))
+    return PlaneDrawing(fig, [art], label_plane(art, fig.canvas.get_renderer()))
 
 
-def plot_panels(records: list, dirs: list, path, title: str, formats=None) -> PlaneFigure:
-    """Panels of a multi-panel figure side by side, one legend below them."""
-    paths = figure_paths(path, formats)
+def panels_figure(records: list, dirs: list, title: str) -> PlaneDrawing:
     fig, axes = plt.subplots(1, len(records), figsize=(5.4 * len(records), 5.0), squeeze=False)
     colors = region_colors(records)
     arts = [draw_plane(ax, rec, d, colors) for ax, rec, d in zip(axes[0], records, dirs)]
@@ -324,12 +347,10 @@ def plot_panels(records: list, dirs: list, path, title: str, formats=None) -> Pl
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 8), fontsize=8,
                frameon=False)
     fig.suptitle(title, fontsize=11)
-    nrows_legend = (len(handles) + 7) // 8
-    fig.tight_layout(rect=(0, 0.045 * nrows_legend + 0.01, 1, 1))
+    rows = (len(handles) + 7) // 8
+    fig.tight_layout(rect=(0, (0.1 + 0.22 * rows) / fig.get_figheight(), 1, 1))
     renderer = fig.canvas.get_renderer()
-    crowded = [c for art in arts for c in label_plane(art, renderer)]
-    files = save(fig, paths[0], [p.suffix[1:] for p in paths])
-    return PlaneFigure(files, crowded, sum(_unshaded(a) for a in arts))
+    return PlaneDrawing(fig, arts, [c for art in arts for c in label_plane(art, renderer)])
 
 
 def _unshaded(art: PlaneArt) -> int:
@@ -393,7 +414,7 @@ def draw_plane(ax, record: dict, out_dir, colors: dict | None = None) -> PlaneAr
     if seeds:
         art.regions = region_map([p for _, _, ps in curves for p in ps], box, seeds)
         art.drift = bool(art.regions.kinds) and set(art.regions.kinds) <= set(DRIFT)
-        _shade(ax, art.regions, colors or region_colors([record]))
+        art.shading = _shade(ax, art.regions, colors or region_colors([record]))
         bad = [s for s in seeds if s.kind == "?"]
         if bad:
             ax.plot([s.x for s in bad], [s.y for s in bad], ls="", marker="x", ms=4,
@@ -412,10 +433,9 @@ def draw_plane(ax, record: dict, out_dir, colors: dict | None = None) -> PlaneAr
     for kind in dict.fromkeys(k for k, _, _ in art.specials):
         if kind == "?":
             continue
-        m, ms, face = MARKERS.get(kind, ("o", 6, "white"))
         pts = np.array([(x, y) for k, x, y in art.specials if k == kind])
-        ax.plot(pts[:, 0], pts[:, 1], ls="", marker=m, ms=ms, mfc=face, mec="k", mew=0.8,
-                zorder=5 if kind != "EP" else 4, clip_on=False)
+        ax.plot(pts[:, 0], pts[:, 1], ls="", zorder=5 if kind != "EP" else 4, clip_on=False,
+                gid=f"special-{kind}", **marker_style(kind))
     _plane_axes(ax, record, box)
     return art
 
@@ -434,7 +454,7 @@ def _plane_axes(ax, record: dict, box: Box) -> None:
     ax.grid(alpha=0.25, lw=0.5, zorder=1)
 
 
-def _shade(ax, rmap, colors: dict) -> None:
+def _shade(ax, rmap, colors: dict) -> dict:
     """Each type as filled contours of the raster (polygons), edge-stroked in its own
     colour so neighbouring polygons leave no hairline between them."""
     xc, yc = rmap.centres()
@@ -442,14 +462,23 @@ def _shade(ax, rmap, colors: dict) -> None:
     X = np.concatenate([[b.x0], xc, [b.x1]])
     Y = np.concatenate([[b.y0], yc, [b.y1]])
     img = np.pad(rmap.image, 1, mode="edge")
+    out = {}
     for k, kind in enumerate(rmap.kinds):
         mask = (img == k).astype(float)
         if not mask.any():
             continue
         color = colors.get(kind, "#eeeeee")
-        cs = ax.contourf(X, Y, mask, levels=[0.5, 1.5], colors=[color], zorder=0)
+        out[kind] = cs = ax.contourf(X, Y, mask, levels=[0.5, 1.5], colors=[color], zorder=0)
         cs.set_edgecolor(color)
         cs.set_linewidth(0.4)
+    return out
+
+
+def marker_style(kind: str) -> dict:
+    """The marker of a special point kind (line markers such as x take its colour)."""
+    m, ms, face = MARKERS.get(kind, ("o", 6, "white"))
+    edge = face if m in "x+|_" else "k"
+    return {"marker": m, "ms": ms, "mfc": face, "mec": edge, "mew": 1.6 if edge == face else 0.8}
 
 
 def region_name(kind: str) -> str:
@@ -471,12 +500,10 @@ def legend_handles(arts: list, colors: dict) -> list:
     present = {k for a in arts for k, _, _ in a.specials}
     for kind in PointKind:
         if kind.name in present:
-            m, ms, face = MARKERS.get(kind.name, ("o", 6, "white"))
-            handles.append(Line2D([], [], ls="", marker=m, ms=ms, mfc=face, mec="k", mew=0.8,
-                                  label=f"{kind.name}  {kind.value.split(':')[0]}"))
+            handles.append(Line2D([], [], ls="", label=f"{kind.name}  "
+                                  f"{kind.value.split(':')[0]}", **marker_style(kind.name)))
     for kind in sorted(present - {k.name for k in PointKind} - {"?"}):
-        handles.append(Line2D([], [], ls="", marker="o", ms=6, mfc="white", mec="k",
-                              label=kind))
+        handles.append(Line2D([], [], ls="", label=kind, **marker_style(kind)))
     if "?" in present:
         handles.append(Line2D([], [], ls="", marker="x", ms=4, color="0.35",
                               label="grid point not classified"))
@@ -516,6 +543,7 @@ def label_plane(art: PlaneArt, renderer) -> list:
         gaps = [g * pt for g in (3, 7, 13, 22, 34)]
         placed = place(crowd, c.name, along_curve(P, gaps, prefer), leader_from=11 * pt,
                        color=c.color, fontsize=10, fontweight="bold", zorder=6)
+        art.curve_labels.append(placed)
         if not placed.clean:
             crowded.append(placed.text)
     return crowded
