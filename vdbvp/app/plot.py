@@ -43,7 +43,7 @@ GREEK = {"alpha": "α", "beta": "β", "gamma": "γ", "delta": "δ", "eps": "ε",
          "zeta": "ζ", "eta": "η", "theta": "θ", "kappa": "κ", "lambda": "λ", "mu": "μ",
          "nu": "ν", "xi": "ξ", "rho": "ρ", "sigma": "σ", "tau": "τ", "phi": "φ",
          "chi": "χ", "psi": "ψ", "omega": "ω"}
-MARKERS = {             # kind: (marker, size, face colour); edges are black
+MARKERS = {             # kind: (marker, size, face colour); see marker_style
     "CS": ("o", 6, "white"), "AS": ("s", 6, "gold"), "GS": ("D", 5.5, "orchid"),
     "SS": ("^", 7, "deepskyblue"), "C2": ("*", 11, "black"), "FP": ("v", 7, "orange"),
     "SV": ("X", 7, "tomato"), "UZ": ("P", 7, "limegreen"), "MX": ("x", 8, "red"),
@@ -53,6 +53,14 @@ MARKERS = {             # kind: (marker, size, face colour); edges are black
 
 def display_name(name: str) -> str:
     return GREEK.get(name, name)
+
+
+def display_value(v: float) -> str:
+    """A parameter value, in units of pi when it is a simple multiple (2pi/3)."""
+    q = Fraction(v / np.pi).limit_denominator(12)
+    if v != 0 and abs(float(q) * np.pi - v) < 1e-9 * max(1.0, abs(v)):
+        return _pi_label(float(q))
+    return f"{v:.4g}"
 
 
 # ------------------------------------------------------------------ files
@@ -69,9 +77,9 @@ def figure_paths(path, formats=None) -> list:
     return [path.with_suffix(f".{f}") for f in dict.fromkeys(formats)]
 
 
-def save(fig, path, formats=None) -> list:
-    """Write ``fig`` once per format (atomic files); close it; return the paths."""
-    paths = figure_paths(path, formats)
+def save(fig, paths: list) -> list:
+    """Write ``fig`` to each of ``paths`` (see :func:`figure_paths`; atomic files),
+    close it, return the paths."""
     with plt.rc_context({"pdf.fonttype": 42, "svg.fonttype": "path"}):
         for p in paths:
             with atomic_path(p) as tmp:
@@ -117,14 +125,13 @@ def plot_orbit(orbit, path, periods: int | None = None, title: str | None = None
     """v(t) over one period, segments coloured by mode; x(t) over ``periods`` periods.
     The format is the suffix of ``path`` unless ``formats`` are given."""
     paths = figure_paths(path, formats)      # a bad name fails before any drawing
-    return save(orbit_grid_figure([(orbit, periods, title)]), paths[0],
-                [p.suffix[1:] for p in paths])
+    return save(orbit_grid_figure([(orbit, periods, title)]), paths)
 
 
 def plot_orbit_grid(items: list, path, title: str, formats=None) -> list:
     """Several orbits [(orbit, periods, title)] in a grid of panels sharing their axes."""
     paths = figure_paths(path, formats)
-    return save(orbit_grid_figure(items, title), paths[0], [p.suffix[1:] for p in paths])
+    return save(orbit_grid_figure(items, title), paths)
 
 
 def orbit_grid_figure(items: list, title: str | None = None):
@@ -188,10 +195,11 @@ def draw_orbit(axes, orbit, periods=None, title=None, lims: OrbitAxes | None = N
     ax.axhline(0, color="k", lw=0.6, zorder=1)
     ax.set_xlim(0, lims.t_v)
     ax.set_ylim(*lims.v)
-    _time_ticks(ax, lims.t_v)
+    _pi_ticks(ax, lims.t_v)
     ax.set_xlabel("t")
     ax.set_ylabel(orbit.system.states[0].name)
-    head = title or ", ".join(f"{display_name(k)} = {v:.4g}" for k, v in orbit.params.items())
+    head = title or ", ".join(f"{display_name(k)} = {display_value(v)}"
+                              for k, v in orbit.params.items())
     outs = ", ".join(f"{k} = {v:.4g}" for k, v in orbit.outputs.items())
     ax.set_title(f"{head}\n{orbit.orbit_type}: {{{', '.join(orbit.signature)}}}   {outs}",
                  fontsize=9.5)
@@ -210,7 +218,7 @@ def _draw_progression(ax, orbit, periods: int, lims: OrbitAxes) -> None:
     ax.axhline(0, color="k", lw=0.6)
     ax.set_xlim(0, lims.t_x)
     ax.set_ylim(*lims.x)
-    _time_ticks(ax, lims.t_x)
+    _pi_ticks(ax, lims.t_x)
     ax.set_xlabel("t")
     ax.set_ylabel(q)
     ax.set_title(f"{q}(t) over {periods} periods", fontsize=9.5)
@@ -238,15 +246,17 @@ def _place_orbit_labels(fig, pending: list) -> None:
         if lab.ax not in crowds:
             crowds[lab.ax] = Crowd(lab.ax, renderer)
             crowds[lab.ax].add_curves([(p.t, p.v) for p in pending if p.ax is lab.ax])
+    pt = fig.dpi / 72.0
     for lab in pending:
         crowd = crowds[lab.ax]
         P = crowd.to_px(lab.t, lab.v)
-        place(crowd, lab.text, along_curve(P, (4, 9, 16, 26, 40)), leader_from=14,
-              fontsize=8.5, zorder=5)
+        place(crowd, lab.text, along_curve(P, [g * pt for g in (3, 6.5, 11.5, 19, 29)]),
+              leader_from=10 * pt, fontsize=8.5, zorder=5)
 
 
-def _time_ticks(ax, t_max: float) -> None:
-    """Ticks in units of pi when ``t_max`` is a multiple of pi/4, else the default."""
+def _pi_ticks(ax, t_max: float) -> None:
+    """x ticks on [0, t_max] in units of pi when ``t_max`` is a multiple of pi/4 (at
+    most seven of them), else matplotlib's."""
     q = t_max / np.pi
     if not np.isclose(q * 4, round(q * 4), rtol=0, atol=1e-9) or q <= 0:
         return
@@ -259,7 +269,7 @@ def _time_ticks(ax, t_max: float) -> None:
 
 
 def _pi_label(q: float) -> str:
-    f = Fraction(q).limit_denominator(8)
+    f = Fraction(q).limit_denominator(12)
     if f == 0:
         return "0"
     num = {1: "", -1: "-"}.get(f.numerator, str(f.numerator))
@@ -286,7 +296,6 @@ class PlaneArt:
     shading: dict = field(default_factory=dict)      # type -> its filled contours
     region_labels: list = field(default_factory=list)   # labels.Placed
     curve_labels: list = field(default_factory=list)
-    drift: bool = False
 
 
 @dataclass
@@ -312,21 +321,21 @@ class PlaneDrawing:
     arts: list
     crowded: list
 
-    def save(self, path, formats=None) -> PlaneFigure:
-        files = save(self.fig, path, formats)
+    def save(self, paths: list) -> PlaneFigure:
+        files = save(self.fig, paths)
         return PlaneFigure(files, self.crowded, sum(_unshaded(a) for a in self.arts))
 
 
 def plot_plane(record: dict, out_dir, path, formats=None) -> PlaneFigure:
     """The curves of a run in its parameter plane, labelled by branch name."""
     paths = figure_paths(path, formats)
-    return plane_figure(record, out_dir).save(paths[0], [p.suffix[1:] for p in paths])
+    return plane_figure(record, out_dir).save(paths)
 
 
 def plot_panels(records: list, dirs: list, path, title: str, formats=None) -> PlaneFigure:
     """Panels of a multi-panel figure side by side, one legend below them."""
     paths = figure_paths(path, formats)
-    return panels_figure(records, dirs, title).save(paths[0], [p.suffix[1:] for p in paths])
+    return panels_figure(records, dirs, title).save(paths)
 
 
 def plane_figure(record: dict, out_dir) -> PlaneDrawing:
@@ -413,7 +422,6 @@ def draw_plane(ax, record: dict, out_dir, colors: dict | None = None) -> PlaneAr
     seeds = seeds_of(record)
     if seeds:
         art.regions = region_map([p for _, _, ps in curves for p in ps], box, seeds)
-        art.drift = bool(art.regions.kinds) and set(art.regions.kinds) <= set(DRIFT)
         art.shading = _shade(ax, art.regions, colors or region_colors([record]))
         bad = [s for s in seeds if s.kind == "?"]
         if bad:
@@ -429,7 +437,7 @@ def draw_plane(ax, record: dict, out_dir, colors: dict | None = None) -> PlaneAr
         for sp in br.get("special_points", []):
             if sp["type"] == "EP" and not sp.get("terminal", True):
                 continue                 # the start of a direction is not worth a marker
-            art.specials.append((sp["type"], float(sp[xn]), float(sp[yn])))
+            art.specials += [(sp["type"], x, float(sp[yn])) for x in _faces(float(sp[xn]), box)]
     for kind in dict.fromkeys(k for k, _, _ in art.specials):
         if kind == "?":
             continue
@@ -440,16 +448,25 @@ def draw_plane(ax, record: dict, out_dir, colors: dict | None = None) -> PlaneAr
     return art
 
 
+def _faces(x: float, box: Box) -> list:
+    """A point on a periodic face is drawn on both faces."""
+    tol = 1e-6 * box.width
+    if box.periodic_x and min(x - box.x0, box.x1 - x) < tol:
+        return [box.x0, box.x1]
+    return [x]
+
+
 def _plane_axes(ax, record: dict, box: Box) -> None:
     plane = record["plane"]
     xn, yn = plane["x"]["name"], plane["y"]["name"]
     ax.set_xlim(box.x0, box.x1)
     ax.set_ylim(box.y0, box.y1)
     if box.periodic_x and box.x0 == 0:
-        _time_ticks(ax, box.x1)
+        _pi_ticks(ax, box.x1)
     ax.set_xlabel(display_name(xn))
     ax.set_ylabel(display_name(yn))
-    fixed = ", ".join(f"{display_name(k)} = {v:.4g}" for k, v in record["fixed"].items())
+    fixed = ", ".join(f"{display_name(k)} = {display_value(v)}"
+                      for k, v in record["fixed"].items())
     ax.set_title(f"{record.get('title') or record['problem']} ({fixed})", fontsize=10)
     ax.grid(alpha=0.25, lw=0.5, zorder=1)
 
