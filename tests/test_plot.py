@@ -138,6 +138,26 @@ def test_a_region_across_the_periodic_face_is_one_region_with_one_name(drawing):
     assert d.arts[0].regions.unseeded == 0
 
 
+def test_a_missing_curve_is_drawn_as_such_and_no_type_reaches_around_a_curve(tmp_path):
+    """Without ad2, E4 and E6 meet where no curve was computed: the shading splits
+    there (within a grid cell of the true line, drawn and named in the legend), and
+    nowhere else does a type cross a computed curve."""
+    rec = write_run(tmp_path)
+    rec["branches"] = [b for b in rec["branches"] if b["name"] != "ad2"]
+    d = plot.plane_figure(rec, tmp_path)
+    art = d.arts[0]
+    assert art.regions.mixed == 1
+    assert "type change on no computed curve" in [t.get_text()
+                                                  for t in art.ax.get_legend().get_texts()]
+    X, Y = np.meshgrid(np.linspace(0.01, TWO_PI - 0.01, 150), np.linspace(0.02, 0.98, 90))
+    x, y = X.ravel(), Y.ravel()
+    off = distance_to_curves(x, y) > 0.015
+    found = kinds_containing(art, x[off], y[off])
+    wrong = [(a, b) for a, b, f in zip(x[off], y[off], found) if f != [truth(a, b)]]
+    assert wrong and all(abs(a - XC) < TWO_PI / 32 for a, _ in wrong)
+    plt.close(d.fig)
+
+
 def test_names_overlap_neither_each_other_nor_curves(tmp_path):
     rec = write_run(tmp_path, extra=4)
     d = plot.plane_figure(rec, tmp_path)

@@ -29,9 +29,10 @@ from ..core.results import PointKind  # noqa: E402
 from ..errors import VdbvpError  # noqa: E402
 from ..io import atomic_path  # noqa: E402
 from .labels import Crowd, along_curve, around, place  # noqa: E402
-from .shading import Box, Seed, region_map, split_polyline  # noqa: E402
+from .shading import Box, Seed, near_curves, region_map, split_polyline  # noqa: E402
 
 FORMATS = ("png", "pdf", "svg")
+UNCURVED = "0.3"      # the line of a type change that no computed curve explains
 DPI = 150
 SHORT = 0.01          # a segment shorter than this fraction of the period gets a marker
 MODE_COLORS = ["tab:green", "tab:red", "tab:blue", "tab:orange", "tab:purple", "tab:brown"]
@@ -479,6 +480,7 @@ def _shade(ax, rmap, colors: dict) -> dict:
     X = np.concatenate([[b.x0], xc, [b.x1]])
     Y = np.concatenate([[b.y0], yc, [b.y1]])
     img = np.pad(rmap.image, 1, mode="edge")
+    near = np.pad(near_curves(rmap), 1, mode="edge") if rmap.mixed else None
     out = {}
     for k, kind in enumerate(rmap.kinds):
         mask = (img == k).astype(float)
@@ -488,6 +490,9 @@ def _shade(ax, rmap, colors: dict) -> dict:
         out[kind] = cs = ax.contourf(X, Y, mask, levels=[0.5, 1.5], colors=[color], zorder=0)
         cs.set_edgecolor(color)
         cs.set_linewidth(0.4)
+        if near is not None:     # a type change no computed curve explains: a thin line
+            ax.contour(X, Y, np.ma.masked_where(near, mask), levels=[0.5], colors=[UNCURVED],
+                       linewidths=0.8, zorder=2)
     return out
 
 
@@ -511,6 +516,9 @@ def legend_handles(arts: list, colors: dict) -> list:
     for k in dict.fromkeys(sorted(kinds, key=lambda k: (k in DRIFT, k))):
         handles.append(Patch(facecolor=colors.get(k, "#eeeeee"), edgecolor="0.6", lw=0.5,
                              label=region_name(k)))
+    if any(a.regions is not None and a.regions.mixed for a in arts):
+        handles.append(Line2D([], [], color=UNCURVED, lw=0.8,
+                              label="type change on no computed curve"))
     if any(_unshaded(a) for a in arts):
         handles.append(Patch(facecolor="white", edgecolor="0.6", lw=0.5,
                              label="no classified point inside"))

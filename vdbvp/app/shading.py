@@ -5,7 +5,7 @@ into connected components, each bounded by curves and box faces (a periodic x ax
 joins its two faces). A component takes its orbit type from the classified points
 inside it (the verification grid of a discover run, or samples): where those points
 disagree, a curve is missing there and the component is split between them by
-nearest point, so shading never crosses a computed curve and never hides a
+nearest point within it, so shading never crosses a computed curve and never hides a
 classified point. A component with no classified point is left unshaded and counted.
 The figure draws each type as filled contours of this raster: polygons.
 """
@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import cKDTree
 
 
 @dataclass(frozen=True)
@@ -60,6 +59,7 @@ class RegionMap:
     n_components: int
     unseeded: int              # components without a classified point (unshaded)
     seeds_on_curves: int       # classified points that fall on a drawn curve (not used)
+    mixed: int = 0             # components split between types: a curve is missing there
 
     @property
     def shape(self) -> tuple:
@@ -138,7 +138,14 @@ def region_map(pieces: list, box: Box, seeds: list, shape=(400, 640),
     for c, group in by_comp.items():
         _fill_component(image, comp == c, group, index, box)
     _fill_walls(image, walls, wall)
-    return RegionMap(box, kinds, image, comp, n, n - len(by_comp), on_curves)
+    mixed = sum(1 for g in by_comp.values() if len({s.kind for s in g}) > 1)
+    return RegionMap(box, kinds, image, comp, n, n - len(by_comp), on_curves, mixed)
+
+
+def near_curves(rmap: RegionMap, margin: int = 3) -> np.ndarray:
+    """Pixels within ``margin`` pixels of a drawn curve (where a change of type is
+    the curve's; elsewhere no computed curve explains it)."""
+    return ndimage.binary_dilation(rmap.component == 0, iterations=margin)
 
 
 def rasterise(pieces: list, box: Box, shape: tuple, wall: int) -> np.ndarray:
@@ -228,18 +235,21 @@ def _fill_component(image, mask, group: list, index: dict, box: Box) -> None:
     if len(kinds) == 1:
         image[mask] = index[group[0].kind]
         return
-    # A missing curve: split the component by nearest classified point (in box units).
-    pts = np.array([((s.x - box.x0) / box.width, (s.y - box.y0) / box.height)
-                    for s in group])
-    labels = np.array([index[s.kind] for s in group])
-    if box.periodic_x:
-        pts = np.vstack([pts, pts + [1, 0], pts - [1, 0]])
-        labels = np.tile(labels, 3)
-    ny, nx = image.shape
-    j, i = np.nonzero(mask)
-    q = np.column_stack([(i + 0.5) / nx, (j + 0.5) / ny])
-    _, nearest = cKDTree(pts).query(q)
-    image[j, i] = labels[nearest]
+    # A missing curve: split the component between its points by geodesic nearness
+    # (growing inside the component, so no type reaches around a curve's end).
+    lab = np.zeros(image.shape, dtype=int)
+    for s in group:
+        lab[_pixel(box, image.shape, s.x, s.y)] = index[s.kind] + 1
+    cross = ndimage.generate_binary_structure(2, 1)
+    while True:
+        pad = np.pad(lab, ((1, 1), (0, 0)))
+        pad = np.pad(pad, ((0, 0), (1, 1)), mode="wrap" if box.periodic_x else "constant")
+        grown = ndimage.grey_dilation(pad, footprint=cross)[1:-1, 1:-1]
+        new = mask & (lab == 0) & (grown > 0)
+        if not new.any():
+            break
+        lab[new] = grown[new]
+    image[mask] = lab[mask] - 1
 
 
 def _fill_walls(image, walls, wall: int) -> None:
