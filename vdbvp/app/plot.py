@@ -156,8 +156,8 @@ def orbit_grid_figure(items: list, title: str | None = None):
             ax.axis("off")
     if title:
         fig.suptitle(title, fontsize=12)
-    _mode_legend(fig, [o for o, _, _ in items], rows_per == 2)
-    fig.tight_layout(rect=(0, 0.35 / fig.get_figheight(), 1, 1))
+    room = _mode_legend(fig, [o for o, _, _ in items], rows_per == 2)
+    fig.tight_layout(rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
     _place_orbit_labels(fig, pending)
     return fig
 
@@ -225,7 +225,7 @@ def _draw_progression(ax, orbit, periods: int, lims: OrbitAxes) -> None:
     ax.set_title(f"{q}(t) over {periods} periods", fontsize=9.5)
 
 
-def _mode_legend(fig, orbits: list, progression: bool) -> None:
+def _mode_legend(fig, orbits: list, progression: bool) -> float:
     modes = list(dict.fromkeys(m for o in orbits for m in o.system.modes))
     used = {s.mode for o in orbits for s in o.segments}
     handles = [Line2D([], [], color=MODE_COLORS[k % len(MODE_COLORS)], lw=2, label=m)
@@ -236,8 +236,21 @@ def _mode_legend(fig, orbits: list, progression: bool) -> None:
     if progression:
         q = next(iter(orbits[0].system.quadratures))
         handles.append(Line2D([], [], color="0.5", ls="--", lw=1, label=f"mean rate of {q} × t"))
-    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8.5,
-               frameon=False)
+    return bottom_legend(fig, handles, fontsize=8.5)
+
+
+def bottom_legend(fig, handles: list, fontsize: float = 8) -> float:
+    """A legend centred below the panels, in as many columns as the figure's width
+    holds; returns its height in inches (the room to keep for it)."""
+    renderer = fig.canvas.get_renderer()
+    for ncol in range(len(handles), 0, -1):
+        leg = fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=fontsize,
+                         frameon=False)
+        box = leg.get_window_extent(renderer)
+        if box.width <= 0.98 * fig.bbox.width or ncol == 1:
+            return box.height / fig.dpi
+        leg.remove()
+    return 0.0
 
 
 def _place_orbit_labels(fig, pending: list) -> None:
@@ -353,12 +366,9 @@ def panels_figure(records: list, dirs: list, title: str) -> PlaneDrawing:
     fig, axes = plt.subplots(1, len(records), figsize=(5.4 * len(records), 5.0), squeeze=False)
     colors = region_colors(records)
     arts = [draw_plane(ax, rec, d, colors) for ax, rec, d in zip(axes[0], records, dirs)]
-    handles = legend_handles(arts, colors)
-    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 8), fontsize=8,
-               frameon=False)
+    room = bottom_legend(fig, legend_handles(arts, colors))
     fig.suptitle(title, fontsize=11)
-    rows = (len(handles) + 7) // 8
-    fig.tight_layout(rect=(0, (0.1 + 0.22 * rows) / fig.get_figheight(), 1, 1))
+    fig.tight_layout(rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
     renderer = fig.canvas.get_renderer()
     return PlaneDrawing(fig, arts, [c for art in arts for c in label_plane(art, renderer)])
 
@@ -468,7 +478,9 @@ def _plane_axes(ax, record: dict, box: Box) -> None:
     ax.set_ylabel(display_name(yn))
     fixed = ", ".join(f"{display_name(k)} = {display_value(v)}"
                       for k, v in record["fixed"].items())
-    ax.set_title(f"{record.get('title') or record['problem']} ({fixed})", fontsize=10)
+    title = record.get("title") or record["problem"]
+    panel = title.startswith("(") and title.endswith(")")     # "(a)": "(a) φ = π/3"
+    ax.set_title(f"{title} {fixed}" if panel else f"{title} ({fixed})", fontsize=10)
     ax.grid(alpha=0.25, lw=0.5, zorder=1)
 
 
