@@ -189,11 +189,13 @@ def test_every_special_point_kind_has_a_legend_entry_and_its_own_marker(tmp_path
                   special("EP", math.pi, upper(math.pi), terminal=True)],
           "ad2": [special("EP", XC, Y0, terminal=True)]}
     rec = write_run(tmp_path, specials=sp)
+    rec["discovery"]["types"][3][5] = "?"             # a failed simulation on the grid
     d = plot.plane_figure(rec, tmp_path)
     ax = d.arts[0].ax
     legend = ax.get_legend()
     entries = {t.get_text().split()[0] for t in legend.get_texts()}
     assert set(kinds) | {"EP"} <= entries
+    assert "grid point not classified" in [t.get_text() for t in legend.get_texts()]
     styles = [(h.get_marker(), h.get_markerfacecolor()) for h in legend.legend_handles
               if hasattr(h, "get_marker") and h.get_marker() not in (None, "None", "")]
     assert len(styles) == len(set(styles)) == len(kinds) + 1

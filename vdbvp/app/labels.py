@@ -94,15 +94,16 @@ def place(crowd: Crowd, text: str, candidates, leader_from: float = np.inf,
           **style) -> Placed:
     """Draw ``text`` at the first free candidate, else at the least crowded one.
 
-    ``candidates`` yields (centre, anchor) pairs in display pixels, anchor None or
-    the point the label names; a leader line is drawn when the label sits more
-    than ``leader_from`` pixels from its anchor."""
+    ``candidates(w, h)``, given the label's size, yields (centre, anchor) pairs in
+    display pixels, anchor None or the point the label names (see
+    :func:`along_curve`, :func:`around`); a centre is slid inside the axes; a leader
+    line is drawn when the label sits more than ``leader_from`` pixels from its anchor."""
     ax = crowd.ax
     art = ax.text(0, 0, text, ha="center", va="center", **style)
     ext = art.get_window_extent(crowd.renderer)
     w, h = ext.width, ext.height
     best = None
-    for centre, anchor in candidates(w, h) if callable(candidates) else candidates:
+    for centre, anchor in candidates(w, h):
         centre = crowd.clamp(centre, w, h)
         box = Bbox.from_bounds(centre[0] - w / 2, centre[1] - h / 2, w, h)
         far = anchor is not None and np.hypot(*np.subtract(centre, anchor)) > leader_from

@@ -61,21 +61,15 @@ class RegionMap:
     seeds_on_curves: int       # classified points that fall on a drawn curve (not used)
     mixed: int = 0             # components split between types: a curve is missing there
 
-    @property
-    def shape(self) -> tuple:
-        return self.image.shape
-
     def centres(self) -> tuple:
         ny, nx = self.image.shape
         b = self.box
         return (b.x0 + (np.arange(nx) + 0.5) * b.width / nx,
                 b.y0 + (np.arange(ny) + 0.5) * b.height / ny)
 
-    def pixel(self, x: float, y: float) -> tuple:
-        return _pixel(self.box, self.image.shape, x, y)
-
     def kind_at(self, x: float, y: float) -> str | None:
-        j, i = self.pixel(x, y)
+        """The shaded type at (x, y), None where unshaded."""
+        j, i = _pixel(self.box, self.image.shape, x, y)
         k = self.image[j, i]
         return self.kinds[k] if k >= 0 else None
 
