@@ -196,8 +196,9 @@ def test_every_special_point_kind_has_a_legend_entry_and_its_own_marker(tmp_path
     entries = {t.get_text().split()[0] for t in legend.get_texts()}
     assert set(kinds) | {"EP"} <= entries
     assert "grid point not classified" in [t.get_text() for t in legend.get_texts()]
-    styles = [(h.get_marker(), h.get_markerfacecolor()) for h in legend.legend_handles
-              if hasattr(h, "get_marker") and h.get_marker() not in (None, "None", "")]
+    styles = [(h.get_marker(), h.get_markerfacecolor())
+              for h, t in zip(legend.legend_handles, legend.get_texts())
+              if t.get_text().split()[0] in set(kinds) | {"EP"}]
     assert len(styles) == len(set(styles)) == len(kinds) + 1
     ep = [a for a in ax.lines if a.get_gid() == "special-EP"]
     assert len(ep) == 1 and len(ep[0].get_xdata()) == 2     # only the terminal ones
