@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass, field
 from fractions import Fraction
+from functools import lru_cache
 from pathlib import Path
 
 import matplotlib
@@ -378,11 +379,26 @@ def _unshaded(art: PlaneArt) -> int:
 
 
 def region_colors(records: list) -> dict:
-    """One colour per region type over all panels (the same type, the same colour)."""
-    kinds = sorted({s.kind for rec in records for s in seeds_of(rec)} - {"?"} - set(DRIFT))
+    """One colour per region type: the system's orbit types in their declared order
+    (so a type has the same colour in every figure), then any other type seen."""
+    seen = {s.kind for rec in records for s in seeds_of(rec)} - {"?"} - set(DRIFT)
+    declared = []
+    for ref in dict.fromkeys(rec.get("system", "vds") for rec in records):
+        declared += list(_system(ref).orbit_types) if _system(ref) else []
+    kinds = list(dict.fromkeys(declared)) + sorted(seen - set(declared))
     colors = {k: REGION_PALETTE[i % len(REGION_PALETTE)] for i, k in enumerate(kinds)}
     colors.update({k: c for k, (c, _) in DRIFT.items()})
     return colors
+
+
+@lru_cache(maxsize=8)
+def _system(ref: str):
+    """The run's system, or None when it is not a known one (then: no wrap, no types)."""
+    from ..systems import resolve
+    try:
+        return resolve(ref)
+    except VdbvpError:
+        return None
 
 
 def seeds_of(record: dict) -> list:
@@ -396,16 +412,13 @@ def seeds_of(record: dict) -> list:
 
 def plane_box(record: dict) -> Box:
     """The run's box; x is periodic when its parameter is and the box spans a period."""
-    from ..systems import resolve
     plane = record["plane"]
     xn = plane["x"]["name"]
     x0, x1 = plane["x"]["min"], plane["x"]["max"]
-    periodic = False
-    try:
-        var = next(v for v in resolve(record.get("system", "vds")).parameters if v.name == xn)
-        periodic = isinstance(var.domain, Periodic) and np.isclose(x1 - x0, var.domain.period)
-    except (VdbvpError, StopIteration):
-        pass                         # an unknown system: draw without the wrap
+    system = _system(record.get("system", "vds"))
+    var = next((v for v in system.parameters if v.name == xn), None) if system else None
+    periodic = (var is not None and isinstance(var.domain, Periodic)
+                and np.isclose(x1 - x0, var.domain.period))
     return Box(x0, x1, plane["y"]["min"], plane["y"]["max"], bool(periodic))
 
 
