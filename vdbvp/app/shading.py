@@ -107,15 +107,18 @@ def split_polyline(x, y, box: Box) -> list:
     return pieces
 
 
-def region_map(pieces: list, box: Box, seeds: list, shape=(400, 640),
-               wall: int = 2) -> RegionMap:
+def region_map(pieces: list, box: Box, seeds: list, shape=(600, 960),
+               wall: int = 1) -> RegionMap:
     """Classify the raster of ``box`` into curve-bounded, typed areas.
 
     ``pieces``: polylines [(x, y)] already split by :func:`split_polyline`;
     ``seeds``: classified points (a "?" kind is not a type and is ignored);
-    ``wall``: half-width in pixels of the drawn curves (closes gaps below it)."""
+    ``wall``: half-width in pixels of the drawn curves (closes gaps below it; one
+    pixel already makes a curve a 4-connected barrier, and the band stays narrower
+    than the curve's drawn line, which covers it)."""
     walls = rasterise(pieces, box, shape, wall)
     comp, n = _label(~walls, box.periodic_x)
+    walls, comp, n = _drop_slivers(walls, comp, n, (2 * wall + 1) ** 2)
     kinds = sorted({s.kind for s in seeds if s.kind != "?"})
     index = {k: i for i, k in enumerate(kinds)}
     by_comp: dict = {}
@@ -131,7 +134,7 @@ def region_map(pieces: list, box: Box, seeds: list, shape=(400, 640),
     image = np.full(shape, -1, dtype=int)
     for c, group in by_comp.items():
         _fill_component(image, comp == c, group, index, box)
-    _fill_walls(image, walls, wall)
+    _fill_walls(image, walls)
     mixed = sum(1 for g in by_comp.values() if len({s.kind for s in g}) > 1)
     return RegionMap(box, kinds, image, comp, n, n - len(by_comp), on_curves, mixed)
 
@@ -224,6 +227,23 @@ def _label(mask: np.ndarray, periodic_x: bool) -> tuple:
     return dense.reshape(-1)[lab], len(uniq) - 1
 
 
+def _drop_slivers(walls, comp, n: int, min_pixels: int) -> tuple:
+    """Components smaller than a curve's drawn width are not areas a reader can see:
+    they become part of the curves (and take their neighbours' shading)."""
+    sizes = np.bincount(comp.ravel(), minlength=n + 1)
+    small = np.flatnonzero(sizes < min_pixels)
+    small = small[small > 0]
+    if not len(small):
+        return walls, comp, n
+    walls = walls | np.isin(comp, small)
+    keep = np.ones(n + 1, dtype=bool)
+    keep[small] = False
+    keep[0] = True
+    renumber = np.cumsum(keep) - 1
+    renumber[~keep] = 0
+    return walls, renumber[comp], int(keep.sum() - 1)
+
+
 def _fill_component(image, mask, group: list, index: dict, box: Box) -> None:
     kinds = {s.kind for s in group}
     if len(kinds) == 1:
@@ -235,9 +255,9 @@ def _fill_component(image, mask, group: list, index: dict, box: Box) -> None:
     for s in group:
         lab[_pixel(box, image.shape, s.x, s.y)] = index[s.kind] + 1
     cross = ndimage.generate_binary_structure(2, 1)
+    wrap = "wrap" if box.periodic_x else "constant"
     while True:
-        pad = np.pad(lab, ((1, 1), (0, 0)))
-        pad = np.pad(pad, ((0, 0), (1, 1)), mode="wrap" if box.periodic_x else "constant")
+        pad = np.pad(np.pad(lab, ((1, 1), (0, 0))), ((0, 0), (1, 1)), mode=wrap)
         grown = ndimage.grey_dilation(pad, footprint=cross)[1:-1, 1:-1]
         new = mask & (lab == 0) & (grown > 0)
         if not new.any():
@@ -246,12 +266,12 @@ def _fill_component(image, mask, group: list, index: dict, box: Box) -> None:
     image[mask] = lab[mask] - 1
 
 
-def _fill_walls(image, walls, wall: int) -> None:
+def _fill_walls(image, walls) -> None:
     """The drawn curves' pixels take the type of the nearest shaded pixel, so the
-    shading meets the curve's centre line instead of stopping short of it."""
+    shading meets the curve's centre line instead of stopping short of it (and a
+    wedge where two curves' widths merge is shaded too)."""
     unset = image < 0
     if not unset.any() or unset.all():
         return
-    dist, (jj, ii) = ndimage.distance_transform_edt(unset, return_indices=True)
-    fill = walls & (dist <= wall + 1)
-    image[fill] = image[jj[fill], ii[fill]]
+    _, (jj, ii) = ndimage.distance_transform_edt(unset, return_indices=True)
+    image[walls] = image[jj[walls], ii[walls]]
