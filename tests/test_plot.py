@@ -320,3 +320,16 @@ def test_cli_orbit_plot_writes_svg(tmp_path):
     assert main(["orbit", "--eps", "0.5", "--alpha", "0.456", "--phi", "pi/2",
                  "--plot", str(out), "--periods", "2"]) == 0
     assert ET.parse(out).getroot().tag.endswith("svg")
+
+
+def test_cli_run_writes_the_vector_figures_beside_the_png(tmp_path):
+    from vdbvp.app.cli import main
+    f = tmp_path / "one.yaml"
+    f.write_text("problem: one\norbits:\n  - {name: a, eps: 0.5, alpha: 0.456, phi: pi/2}\n")
+    assert main(["run", str(f), "--out", str(tmp_path / "out"), "--quiet",
+                 "--format", "pdf"]) == 0
+    files = {p.name for p in (tmp_path / "out").iterdir()}
+    assert {"a.png", "a.pdf", "one.png", "one.pdf"} <= files and not {"a.svg", "one.svg"} & files
+    rec = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert rec["figures"] == ["one.png", "one.pdf"]
+    assert (tmp_path / "out" / "one.pdf").read_bytes()[:5] == b"%PDF-"

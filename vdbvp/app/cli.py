@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="replace the results of a previous run in the output folder")
     run.add_argument("--resume", action="store_true",
                      help="finish an interrupted or failed run in the output folder")
+    run.add_argument("--format", choices=["png", "pdf", "svg"], default="png",
+                     help="figure format: pdf or svg are written beside the PNG (default png)")
     run.set_defaults(func=_cmd_run)
     sysp = sub.add_parser("systems", help="the built-in systems and their parameters",
                           description="List the built-in hybrid systems: parameters with "
@@ -125,7 +127,8 @@ def _orbit_parser(sub) -> None:
     orb.add_argument("--phi", type=_number,
                      help="vds: phase shift; numbers or expressions such as 2*pi/3")
     orb.add_argument("--json", action="store_true", help="print the orbit as one JSON object")
-    orb.add_argument("--plot", metavar="FILE.png", help="draw v(t) (and x(t) with --periods)")
+    orb.add_argument("--plot", metavar="FILE.png|.pdf|.svg",
+                     help="draw v(t) (and x(t) with --periods); the suffix gives the format")
     orb.add_argument("--periods", type=_whole(1, MAX_PERIODS), metavar="N",
                      help=f"also draw the displacement x(t) over N periods (N <= {MAX_PERIODS})")
     orb.add_argument("--method", choices=["simulation", "collocation"], default="simulation",
@@ -167,7 +170,8 @@ def _cmd_reproduce(args) -> int:
 def _cmd_run(args) -> None:
     from .runs import run_file
     rec = run_file(args.file, args.out, quiet=args.quiet, workers=args.workers,
-                   force=args.force, resume=args.resume)
+                   force=args.force, resume=args.resume,
+                   formats=tuple(dict.fromkeys(("png", args.format))))
     out = args.out or f"runs/{rec['problem']}"
     for o in rec.get("orbits", []):
         print(f"{o['name']:4s} {o['orbit_type']}: {{{', '.join(o['signature'])}}}  "
@@ -215,7 +219,7 @@ def _cmd_orbit(args) -> None:
     from ..core.simulate import periodic_orbit
     ref, system, params = orbit_parameters(args)
     if args.plot:
-        _check_file_target(args.plot, ".png", "--plot")
+        _check_file_target(args.plot, (".png", ".pdf", ".svg"), "--plot")
     settings = Collocation(ntst=args.ntst, ncol=args.ncol, tol=args.tol,
                            max_ntst=min(MAX_NTST, max(args.ntst, Collocation.max_ntst)))
     orbit = periodic_orbit(system, params)
@@ -271,8 +275,9 @@ def orbit_parameters(args):
 def _check_file_target(path: str, suffix: str, what: str) -> None:
     """A file the command will write: right suffix, in an existing writable folder."""
     p = Path(path)
-    if not path.lower().endswith(suffix):
-        raise VdbvpError(f"{what} {path}: the file name must end in {suffix}")
+    if not path.lower().endswith(suffix):      # one suffix or a tuple of them
+        ends = suffix if isinstance(suffix, str) else ", ".join(suffix[:-1]) + " or " + suffix[-1]
+        raise VdbvpError(f"{what} {path}: the file name must end in {ends}")
     if p.is_dir():
         raise VdbvpError(f"{what} {path}: is a folder; give a file name")
     parent = p.parent

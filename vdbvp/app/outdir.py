@@ -27,7 +27,7 @@ from ..io import WriteError, check_name, is_temporary, write_json, write_text
 LOCK_NAME = ".vdbvp.lock"
 RECORD = "run.json"
 STATUSES = ("running", "complete", "interrupted", "failed")
-RESULT_SUFFIXES = (".csv", ".h5", ".png", ".json")   # what a run writes
+RESULT_SUFFIXES = (".csv", ".h5", ".png", ".pdf", ".svg", ".json")   # what a run writes
 MIN_FREE_BYTES = 16 << 20
 MAX_PATH = 4096
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.curves import CurveKind, CurveSpec, continue_curve
+from ..core.curves import CurveKind, CurveSpec, continue_curve, default_output
 from ..core.simulate import periodic_orbit
 from ..errors import VdbvpError
 from .config import RunConfig, load_run
@@ -50,18 +50,22 @@ def plane_bounds(cfg: RunConfig) -> dict:
 
 
 def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1, force: bool = False,
-             resume: bool = False) -> dict:
-    """Run a file into ``out_dir`` (default ``runs/<problem>``); see the module docstring."""
+             resume: bool = False, formats: tuple = ("png",)) -> dict:
+    """Run a file into ``out_dir`` (default ``runs/<problem>``); see the module docstring.
+    Figures are written in each of ``formats`` (png, pdf, svg)."""
     cfg = load_run(path)
+    if cfg.optimize and set(formats) != {"png"}:
+        raise RunError(f"{cfg.file}: an optimize run draws its figure as PNG only, "
+                       f"not {', '.join(f for f in formats if f != 'png')}")
     out = check_path(out_dir if out_dir is not None else Path("runs") / cfg.problem)
     with OutputFolder.open(out, force=force, resume=resume) as folder:
         if cfg.optimize:
             return _run_optimize(cfg, folder, quiet)
         if cfg.orbits:
-            return _run_orbits(cfg, folder)
+            return _run_orbits(cfg, folder, formats)
         if cfg.panels:
-            return _run_panels(cfg, folder, quiet, workers)
-        return _run_plane(cfg, folder, quiet, workers)
+            return _run_panels(cfg, folder, quiet, workers, formats)
+        return _run_plane(cfg, folder, quiet, workers, formats)
 
 
 def _header(cfg: RunConfig) -> dict:
@@ -87,7 +91,8 @@ def _status(folder: OutputFolder, record: dict, status: str, **fields) -> None:
     folder.write_json("run", record)
 
 
-def _run_panels(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int) -> dict:
+def _run_panels(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int,
+                formats) -> dict:
     t0 = time.perf_counter()
     record = {**_header(cfg), "panels": [{"name": p.name, "dir": p.name, "fixed": p.full_fixed}
                                          for p in cfg.panels]}
@@ -101,10 +106,11 @@ def _run_panels(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int)
             if prev.get("status") == "complete" and folder.previous:   # resumed: keep it
                 records.append(prev)
                 continue
-            records.append(_run_plane(cfg.for_panel(p), sub, quiet, workers))
+            records.append(_run_plane(cfg.for_panel(p), sub, quiet, workers, formats))
         from .plot import plot_panels
-        plot_panels(records, [folder.path / p.name for p in cfg.panels],
-                    folder.file(cfg.problem, ".png"), cfg.title or cfg.problem)
+        fig = plot_panels(records, [folder.path / p.name for p in cfg.panels],
+                          folder.file(cfg.problem, ".png"), cfg.title or cfg.problem, formats)
+        record.update(figures=[f.name for f in fig.files], figure_notes=fig.notes())
         return records
     records = _guarded(folder, record, work)
     record.update(figure=f"{cfg.problem}.png", wall_time=time.perf_counter() - t0)
@@ -112,7 +118,7 @@ def _run_panels(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int)
     return {**record, "panel_records": records}
 
 
-def _run_orbits(cfg: RunConfig, folder: OutputFolder) -> dict:
+def _run_orbits(cfg: RunConfig, folder: OutputFolder, formats) -> dict:
     """Orbit figures (Figs. 2, 4, 9): each orbit by simulation, re-solved by collocation."""
     from ..core.bvp import solve_orbit
     from .plot import plot_orbit, plot_orbit_grid
@@ -125,7 +131,8 @@ def _run_orbits(cfg: RunConfig, folder: OutputFolder) -> dict:
         for o in cfg.orbits:
             sim = periodic_orbit(cfg.system, o.params)
             col = solve_orbit(cfg.system, o.params, guess=sim)
-            plot_orbit(sim, folder.file(o.name, ".png"), periods=o.periods, title=o.title)
+            plot_orbit(sim, folder.file(o.name, ".png"), periods=o.periods, title=o.title,
+                       formats=formats)
             rec = {"name": o.name, "title": o.title, **sim.as_dict(),
                    "switch_times": sim.switch_times,
                    "collocation": {"signature": col.signature, "switch_times": col.switch_times,
@@ -135,7 +142,9 @@ def _run_orbits(cfg: RunConfig, folder: OutputFolder) -> dict:
             folder.write_json(o.name, rec)
             record["orbits"].append(rec)
             items.append((sim, o.periods, o.title or o.name))
-        plot_orbit_grid(items, folder.file(cfg.problem, ".png"), cfg.title or cfg.problem)
+        files = plot_orbit_grid(items, folder.file(cfg.problem, ".png"),
+                                cfg.title or cfg.problem, formats)
+        record["figures"] = [f.name for f in files]
     _guarded(folder, record, work)
     record.update(figure=f"{cfg.problem}.png", wall_time=time.perf_counter() - t0)
     _status(folder, record, "complete")
@@ -242,7 +251,8 @@ class _Recorder:
         _status(self.folder, self.record, status or self.record["status"], **fields)
 
 
-def _run_plane(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int) -> dict:
+def _run_plane(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int,
+               formats=("png",)) -> dict:
     rec = _Recorder(cfg, folder)
     bar = _progress(quiet)
 
@@ -259,9 +269,15 @@ def _run_plane(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int) 
                 curve.name, curve.label_at = br.name, br.label_at
                 rec.add(curve)
         bar.close()
-        from .plot import plot_plane
-        plot_plane(rec.record, folder.path, folder.file(cfg.problem, ".png"))
-        rec.record["figure"] = f"{cfg.problem}.png"
+        from .plot import plot_plane, region_samples
+        if not cfg.discover:        # no type grid: classify a few points per region
+            drift = all(br.kind == CurveKind.ZERO_DRIFT.value for br in cfg.branches)
+            rec.record["region_samples"] = region_samples(
+                rec.record, folder.path, cfg.system,
+                default_output(cfg.system) if drift else None)
+        fig = plot_plane(rec.record, folder.path, folder.file(cfg.problem, ".png"), formats)
+        rec.record.update(figure=f"{cfg.problem}.png", figures=[f.name for f in fig.files],
+                          figure_notes=fig.notes())
     try:
         _guarded(folder, rec.record, work)
     finally:
