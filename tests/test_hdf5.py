@@ -94,10 +94,10 @@ def test_reader_matches_the_file(h5):
 
 def test_reader_errors(tmp_path, h5):
     from vdbvp.io import RunFileError, read_branch
-    with pytest.raises(RunFileError, match="not a readable HDF5"):
+    with pytest.raises(RunFileError, match="no such file"):
         read_branch(tmp_path / "missing.h5", "cs1")
     (tmp_path / "text.h5").write_text("not hdf5")
-    with pytest.raises(RunFileError, match="not a readable HDF5"):
+    with pytest.raises(RunFileError, match="cannot read it as HDF5"):
         read_branch(tmp_path / "text.h5", "cs1")
     with pytest.raises(RunFileError, match="no branch 'nope'"):
         read_branch(h5, "nope")

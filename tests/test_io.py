@@ -323,7 +323,8 @@ def test_unusable_disks_are_refused_before_any_work(tmp_path, size, read_only, w
 
 # ------------------------------------------------------------------ restart
 def test_load_solution_on_a_missing_or_foreign_file(tmp_path):
-    from vdbvp.core.restart import RestartError, load_solution
+    from vdbvp.app.outputs import load_solution
+    from vdbvp.io import RunFileError as RestartError
     (tmp_path / "text.h5").write_text("not HDF5")
     for path, words in [(tmp_path / "none.h5", "no such file"),
                         (tmp_path / "text.h5", "cannot read"), (tmp_path, "cannot read")]:

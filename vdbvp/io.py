@@ -185,10 +185,13 @@ def _strings(x) -> list:
 def read_branch(path, name: str) -> BranchData:
     """Read curve ``name`` of a run's ``<problem>.h5`` (see docs/hdf5.md)."""
     import h5py
+    if not os.path.exists(path):
+        raise RunFileError(f"{path}: no such file")
     try:
         f = h5py.File(path, "r")
     except (OSError, ValueError) as exc:
-        raise RunFileError(f"{path}: not a readable HDF5 file ({exc})") from None
+        raise RunFileError(f"{path}: cannot read it as HDF5 ({' '.join(str(exc).split())})") \
+            from None
     with f:
         if not str(f.attrs.get("format", "")).startswith("vdbvp-run/2"):
             raise RunFileError(f"{path}: not a vdbvp run file of format vdbvp-run/2")
