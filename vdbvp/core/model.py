@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from fractions import Fraction
+from functools import cached_property
 from typing import Iterable, Sequence
 
 import casadi as ca
@@ -54,18 +56,66 @@ class Interval:
                                ")" if self.open_hi else "]")
 
 
+def _pi_fraction(bits: int = 2800) -> Fraction:
+    """pi to ``bits`` binary digits (~840 decimal), by Machin's formula in integers.
+
+    Enough to reduce any float (up to 2**1024, down to 2**-1074) modulo a
+    multiple of pi exactly: the error is below 2**-1700 of the result.
+    """
+    one = 1 << (bits + 32)                    # 32 guard bits
+
+    def arctan_inv(n: int) -> int:            # arctan(1/n) * one
+        total, term, k, sign = 0, one // n, 1, 1
+        while term:
+            total += sign * (term // k)
+            term //= n * n
+            k, sign = k + 2, -sign
+        return total
+
+    return Fraction(16 * arctan_inv(5) - 4 * arctan_inv(239), one)
+
+
+PI = _pi_fraction()
+ANGLE_RESOLUTION = 1e-3 / (2 * math.pi)   # of the period: coarser float spacing means no angle
+
+
 @dataclass(frozen=True)
 class Periodic:
-    """Angle-like quantity defined modulo ``period``."""
+    """Angle-like quantity defined modulo ``period``.
+
+    A period that is the float nearest to a rational multiple of pi (2*math.pi,
+    math.pi/2, ...) means that exact multiple: :meth:`wrap` reduces modulo the
+    true 2 pi, not modulo its float.
+    """
 
     period: float = 2 * math.pi
+
+    @cached_property
+    def exact_period(self) -> Fraction:
+        k = Fraction(self.period / math.pi).limit_denominator(12)
+        if k > 0 and float(k * PI) == self.period:
+            return k * PI
+        return Fraction(self.period)
 
     def contains(self, x: float) -> bool:
         return math.isfinite(x)
 
     def wrap(self, x: float) -> float:
-        r = x % self.period
-        return 0.0 if r >= self.period else r     # -1e-17 % 2pi rounds to 2pi
+        """The exact remainder of ``x`` modulo the period, rounded, in [0, period).
+
+        Refused (ParameterError) where floats next to x are more than 1/6283 of
+        the period apart (1e-3 rad for an angle): x then says nothing about the angle.
+        """
+        x = float(x)
+        if not math.isfinite(x):
+            raise ParameterError(f"the angle {x} is not a finite number")
+        if 0.0 <= x < self.period and Fraction(x) < self.exact_period:
+            return x + 0.0                        # -0.0 -> 0.0
+        if math.ulp(x) > ANGLE_RESOLUTION * self.period:
+            raise ParameterError(f"the angle {x:g} is too large to be meaningful: floats near it "
+                                 f"are {math.ulp(x):.3g} apart; give it modulo {self.period:.17g}")
+        y = float(Fraction(x) % self.exact_period)
+        return 0.0 if y >= self.period else y     # within half an ulp below the period: 0
 
     def __str__(self) -> str:
         return "any real (periodic, period %g)" % self.period
@@ -313,7 +363,8 @@ class HybridSystem:
 
     # ---- parameters
     def parameter_vector(self, values: dict) -> np.ndarray:
-        """Validate a ``{name: value}`` dict and return it in declaration order."""
+        """Validate a ``{name: value}`` dict and return it in declaration order,
+        periodic parameters wrapped into [0, period) (see :meth:`Periodic.wrap`)."""
         unknown = sorted(set(values) - set(self.parameter_names))
         if unknown:
             raise ParameterError(f"unknown parameter {unknown[0]!r} for system {self.name}; "
@@ -330,6 +381,11 @@ class HybridSystem:
                 hint = f" ({var.description})" if var.description else ""
                 raise ParameterError(f"parameter {var.name} = {x:g} is outside its domain "
                                      f"{var.domain}{hint}")
+            if isinstance(var.domain, Periodic):
+                try:
+                    x = var.domain.wrap(x)
+                except ParameterError as exc:
+                    raise ParameterError(f"parameter {var.name}: {exc}") from None
             out.append(x)
         return np.array(out)
 

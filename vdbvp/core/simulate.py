@@ -1,21 +1,36 @@
 """Exact event-driven simulation of hybrid systems and their periodic orbits.
 
 Each mode is integrated with DOP853 at tight tolerance; events are bracketed
-step by step and located on the dense output with Brent's method. An event
-only counts once its function has been strictly on the mode's side: a slip
-that starts on a stick boundary (v = 0 with zero acceleration) begins on the
-event surface and must not end there.
+on a sub-grid of every step and located on the dense output with Brent's
+method.
+
+Boundaries need care, since there an event can start at zero:
+
+* an event that starts on its surface (|g| <= event_tol) is decided by the
+  sign of its first non-vanishing Lie derivative along the mode's field: out
+  of the mode, the mode ends at once (a zero-length segment, e.g. a stick
+  entered exactly where a slip begins); into the mode, it is armed, and its
+  end is searched after the excursion inside (a slip leaving stick at v = 0
+  with dv/dt = 0 must run, not end where it starts);
+* zero-length segments are dropped: the orbit on a sliding bifurcation is the
+  limit of both sides, whose vanishing segment has no length;
+* a zero-length excursion that returns to the mode it left (an excursion too
+  small for the integrator to resolve, near a grazing) resumes that mode with
+  the event disarmed until it is clearly inside again.
 
 Periodic orbits of periodically forced systems are fixed points of the period
 map P (state at phase 0 -> state one forcing period later). Orbits with a stick
 phase forget their past and repeat after one period; stick-free orbits
-contract slowly, so the fixed point is solved by Newton on P(x) - x.
+contract slowly, so the fixed point is solved by Newton on P(x) - x, to the
+accuracy the integrator can deliver.
 """
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 from scipy.integrate import DOP853
 from scipy.optimize import brentq, minimize_scalar
@@ -23,6 +38,7 @@ from scipy.optimize import brentq, minimize_scalar
 from ..errors import ModelError, SimulationError
 from .model import HybridSystem
 from .orbit import Orbit, Segment
+from .pyfun import python_function
 
 
 @dataclass(frozen=True)
@@ -32,9 +48,31 @@ class SimOptions:
     max_step: float = 0.1
     substeps: int = 8              # event signs checked at this many points per step
     transient_periods: int = 3
-    newton_tol: float = 1e-12
+    newton_tol: float = 1e-12      # |P(x) - x| accepted outright ...
+    fixed_point_tol: float = 1e-11  # ... if the fixed point's error it implies is below this
     newton_maxiter: int = 25
+    max_backtracks: int = 30
+    max_period_maps: int = 300     # period maps one orbit may take (transient, Newton, checks)
     max_events_per_period: int = 1000
+    max_steps_per_mode: int = 100_000
+    event_tol: float = 1e-12       # |event| (and its Lie derivatives) below this counts as zero
+    time_tol: float = 1e-13        # segments shorter than this are the zero-length ones
+
+
+# Lie derivatives (d/dt and d2/dt2 of an event along a mode's field), compiled
+# once per numeric system: they decide events that start on their surface.
+_LIE = weakref.WeakKeyDictionary()
+
+
+def _lie_function(num, mode: str, event: str):
+    cache = _LIE.setdefault(num, {})
+    if (mode, event) not in cache:
+        s = num.system
+        d1 = ca.jtimes(s.events[event], s.y, s.modes[mode])
+        d2 = ca.jtimes(d1, s.y, s.modes[mode])
+        fn = ca.Function(f"lie_{event}_{mode}", [s.y, s.p], [ca.vertcat(d1, d2)])
+        cache[(mode, event)] = python_function(fn)
+    return cache[(mode, event)]
 
 
 class _Piece:
@@ -55,83 +93,174 @@ class _Piece:
         return np.asarray(self.interps[j](t)).ravel()
 
 
+ARMED, WAITING, DISARMED = "armed", "waiting", "disarmed"
+
+
+class _Watch:
+    """One exit event of a mode run: may it fire yet, and where does it first fire.
+
+    ``val = direction * g`` is < 0 inside the mode. An armed event fires where
+    val reaches 0 or touches it from below; a waiting one (started on the
+    surface, derivatives undecided) fires once val is clearly outside; a
+    disarmed one cannot fire until val is clearly inside.
+    """
+
+    def __init__(self, tr, fn, tol: float):
+        self.tr, self.fn, self.d, self.tol = tr, fn, tr.direction, tol
+        self.state, self.on_surface, self.t0 = ARMED, False, None
+        self.hist = []                       # the last two (t, val) samples
+
+    def val(self, z) -> float:
+        return self.d * self.g(z)
+
+    def g(self, z) -> float:
+        return float(self.fn(z)[0])
+
+    def feed(self, ts, zs, piece):
+        """Bracket (a, b) of the first firing among new samples, or None."""
+        for t, z in zip(ts, zs):
+            v = self.val(z)
+            if self.state != ARMED:
+                if v < -self.tol:
+                    self.state, self.hist = ARMED, [(t, v)]
+                elif v > self.tol and self.state == WAITING:
+                    a, va = self.hist[-1]            # left the surface between a and t
+                    return (a, t) if va < 0 else (a, a)
+                elif v > np.sqrt(self.tol) and self.state == DISARMED:
+                    raise _Degenerate(self.tr.event, t, v)
+                else:
+                    self.hist = [(t, v)]
+                continue
+            if v >= 0:
+                return self._after_start(self.hist[-1][0], t, piece)
+            if len(self.hist) == 2 and self.hist[1][1] >= self.hist[0][1] and self.hist[1][1] >= v:
+                touch = self._touch(piece, self.hist[0][0], t)   # a maximum towards the surface
+                if touch is not None:
+                    return self.hist[0][0], touch
+            self.hist = [self.hist[-1], (t, v)]
+        return None
+
+    def _touch(self, piece, a: float, b: float):
+        r = minimize_scalar(lambda t: -self.val(piece(t)), bounds=(a, b), method="bounded",
+                            options={"xatol": 1e-13})
+        return float(r.x) if -r.fun >= 0 else None
+
+    def _after_start(self, a: float, b: float, piece):
+        """An event armed on its surface at the mode start a: its firing comes after
+        the excursion inside, or at a itself if that excursion is below resolution."""
+        if not (self.on_surface and a == self.t0):
+            return a, b
+        r = minimize_scalar(lambda t: self.val(piece(t)), bounds=(a, b), method="bounded",
+                            options={"xatol": 1e-13})
+        return (float(r.x), b) if r.fun < 0 else (a, a)
+
+
+class _Degenerate(Exception):
+    """A disarmed event left its mode: the zero-length excursion was real."""
+
+    def __init__(self, event, t, v):
+        super().__init__(event, t, v)
+        self.event, self.t, self.v = event, t, v
+
+
 class Simulator:
     """Event-driven simulator of a :class:`HybridSystem` at fixed parameters."""
 
     def __init__(self, system: HybridSystem, params: dict, options: SimOptions = SimOptions()):
         self.system, self.options = system, options
-        self.params = dict(params)
-        self.p = system.parameter_vector(params)
+        self.p = system.parameter_vector(params)        # periodic parameters wrapped
+        self.params = dict(zip(system.parameter_names, (float(x) for x in self.p)))
         self.num = system.numeric()
         per = system.periodic_state
         if per is None:
             raise ModelError(f"{system.name}: the simulator needs a periodic (forcing phase) state")
         self.k_phase, self.period = per
         self.n = self.num.n
+        self.maps = 0            # period maps run so far (bounded by max_period_maps)
+
+    def _where(self) -> str:
+        return ", ".join(f"{k} = {v!r}" for k, v in self.params.items())
 
     # ---- one mode until an exit event or the next section
-    def run_mode(self, mode: str, t0: float, z0: np.ndarray, t_section: float):
+    def _watches(self, mode: str, t0: float, z0: np.ndarray, disarm: tuple):
+        """Watches of the mode's exits; (watches, exit) where exit is a transition
+        that ends the mode at t0 itself, or None."""
+        num, p, tol = self.num, self.p, self.options.event_tol
+        watches = []
+        for tr in num.exits(mode):
+            fn = num.event[tr.event]
+            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), tol)
+            v0 = w.val(z0)
+            w.hist, w.t0 = [(t0, v0)], t0
+            if v0 < -tol:
+                pass
+            elif tr.event in disarm:
+                w.state = DISARMED
+            elif v0 > tol:
+                return watches, tr                      # entered outside: leaves at once
+            else:
+                d1, d2 = tr.direction * np.asarray(
+                    _lie_function(num, mode, tr.event)(z0[: self.n], p)).ravel()
+                out = d1 if abs(d1) > tol else d2 if abs(d2) > tol else 0.0
+                if out > 0:
+                    return watches, tr                  # on the surface, moving out
+                w.state, w.on_surface = (ARMED, True) if out < 0 else (WAITING, False)
+            watches.append(w)
+        return watches, None
+
+    def run_mode(self, mode: str, t0: float, z0: np.ndarray, t_section: float,
+                 disarm: tuple = (), piece: _Piece | None = None):
+        """Integrate ``mode`` from (t0, z0) to its first exit or the section.
+
+        Returns (t_hit, z_hit, transition or None for the section, piece);
+        ``piece`` (the dense output) is extended if given.
+        """
         num, p, opt, k = self.num, self.p, self.options, self.k_phase
-        exits = num.exits(mode)
-        evs = [(tr, num.event[tr.event]) for tr in exits]
-
-        def g(tr_fn, z):
-            return float(np.asarray(tr_fn[1](z[: self.n], p)).ravel()[0])
-
+        piece = piece or _Piece(z0, t0)
+        watches, at_once = self._watches(mode, t0, z0, disarm)
+        if at_once is not None:
+            return t0, np.array(z0), at_once, piece
         rhs = num.rhs[mode]
-        fun = lambda t, z: np.asarray(rhs(z[: self.n], p)).ravel()  # noqa: E731
-        solver = DOP853(fun, t0, z0, t_bound=np.inf, rtol=opt.rtol, atol=opt.atol,
-                        max_step=opt.max_step)
-        piece = _Piece(z0, t0)
-        # an exit counts only after its event was strictly on the mode's side
-        armed = [g(e, z0) * e[0].direction < 0 for e in evs]
-        while True:
-            t_old, z_old = solver.t, solver.y.copy()
+        solver = DOP853(lambda t, z: np.asarray(rhs(z[: self.n], p)).ravel(), t0, z0,
+                        t_bound=np.inf, rtol=opt.rtol, atol=opt.atol, max_step=opt.max_step)
+        for _ in range(opt.max_steps_per_mode):
+            t_old = solver.t
             msg = solver.step()
             if solver.status == "failed":
-                raise SimulationError(f"integration failed in mode {mode!r} at t={t_old}: {msg}")
+                raise SimulationError(f"integration failed in mode {mode!r} at t = {t_old:.15g} "
+                                      f"({msg}) at {self._where()}; try looser SimOptions.rtol")
             interp = solver.dense_output()
             piece.add(solver.t, interp)
-            z_new = solver.y
-            hits = []
-            # the event's sign on a sub-grid of the step: a short excursion out of
+            # the events' signs on a sub-grid of the step: a short excursion out of
             # the mode (a brief stick exit, say) can start and end within one step
-            sub = np.linspace(t_old, solver.t, opt.substeps + 1)
-            zs = [z_old] + [np.asarray(interp(t)).ravel() for t in sub[1:-1]] + [z_new]
-            for i, e in enumerate(evs):
-                d = e[0].direction
-                vals = np.array([g(e, z) for z in zs]) * d     # < 0 inside the mode
-                out = None
-                for q in range(1, len(vals)):
-                    if not armed[i]:
-                        armed[i] = vals[q] < 0
-                        continue
-                    if vals[q] >= 0:
-                        out = (sub[q - 1], sub[q])
-                        break
-                    if q + 1 < len(vals) and vals[q] >= vals[q - 1] and vals[q] >= vals[q + 1]:
-                        # a maximum towards the surface: does it touch or cross it?
-                        f = lambda t, e=e, d=d: -d * g(e, interp(t))  # noqa: E731
-                        r = minimize_scalar(f, bounds=(sub[q - 1], sub[q + 1]), method="bounded",
-                                            options={"xatol": 1e-13})
-                        if -r.fun >= 0:
-                            out = (sub[q - 1], float(r.x))
-                            break
-                if out is not None:
-                    f = lambda t, e=e: g(e, interp(t))  # noqa: E731
-                    hits.append((self._root(f, *out), e[0]))
-            # section: the phase state reaching t_section (phase increases)
-            if z_new[k] >= t_section:
-                f = lambda t: interp(t)[k] - t_section  # noqa: E731
-                hits.append((self._root(f, t_old, solver.t), None))
+            sub = np.linspace(t_old, solver.t, opt.substeps + 1)[1:]
+            zs = np.asarray(interp(sub)).T
+            zs[-1] = solver.y
+            hits = []
+            for w in watches:
+                try:
+                    br = w.feed(sub, zs, piece)
+                except _Degenerate as exc:
+                    raise SimulationError(
+                        f"degenerate point: mode {mode!r} resumed after a zero-length excursion "
+                        f"at t = {t0:.15g}, but event {exc.event} left it at t = {exc.t:.15g} "
+                        f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
+                if br is not None:
+                    hits.append((self._root(lambda t, w=w: w.g(piece(t)), *br), w.tr))
+            if solver.y[k] >= t_section:         # the section: the phase reaching t_section
+                hits.append((self._root(lambda t: piece(t)[k] - t_section, t_old, solver.t), None))
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
-                z_hit = np.asarray(interp(t_hit)).ravel()
                 piece.breaks[-1] = t_hit
-                return t_hit, z_hit, tr, piece
+                return t_hit, piece(t_hit), tr, piece
+        raise SimulationError(f"mode {mode!r} from t = {t0:.15g} took more than "
+                              f"{opt.max_steps_per_mode} steps at {self._where()}; "
+                              "try a larger SimOptions.max_step or looser rtol")
 
     @staticmethod
     def _root(f, a: float, b: float) -> float:
+        if a == b:
+            return a
         fa, fb = f(a), f(b)
         if fa == 0:
             return a
@@ -142,30 +271,49 @@ class Simulator:
     # ---- one forcing period
     def run_period(self, y0: np.ndarray, mode: str | None = None, t0: float = 0.0):
         """Flow from phase t0 to t0 + period; returns (segments, y_end, mode_end)."""
-        sysm, num = self.system, self.num
+        self._count_map()
+        sysm, num, opt = self.system, self.num, self.options
         z = np.concatenate([np.asarray(y0, float), np.zeros(num.nq)])
         z[self.k_phase] = t0
         mode = mode or num.choose(sysm.initial_rules, z[: self.n], self.p)
         if mode is None:
             raise ModelError(f"{sysm.name}: no initial rule selects a mode at y={y0}")
         t, t_sec = t0, t0 + self.period
-        segs = []
-        for _ in range(self.options.max_events_per_period):
-            t_hit, z_hit, tr, piece = self.run_mode(mode, t, z, t_sec)
+        segs, resumed, disarm = [], None, ()
+        for _ in range(opt.max_events_per_period):
+            start, piece = (resumed.t_start, resumed.dense) if resumed else (t, None)
+            t_hit, z_hit, tr, piece = self.run_mode(mode, t, z, t_sec, disarm, piece)
             if tr is None:                       # the section: cut, same mode continues
                 ev, rs = sysm.wrap or ("section", "section")
-                segs.append(self._segment(mode, t, t_hit, ev, rs, piece))
+                segs.append(self._segment(mode, start, t_hit, ev, rs, piece))
                 return segs, z_hit[: self.n], mode
-            segs.append(self._segment(mode, t, t_hit, tr.event, tr.reset, piece))
             y_new = np.asarray(num.reset[tr.reset](z_hit[: self.n], self.p)).ravel()
             nxt = num.choose(tr.rules, y_new, self.p)
             if nxt is None:
                 raise SimulationError(f"no rule selects a mode after {tr.event} in {mode!r} "
-                                      f"at t={t_hit:.15g}")
+                                      f"at t = {t_hit:.15g} at {self._where()}; check the "
+                                      "model's transition rules")
+            resumed, disarm = None, ()
+            if t_hit - start > opt.time_tol:
+                segs.append(self._segment(mode, start, t_hit, tr.event, tr.reset, piece))
+            elif segs and segs[-1].mode == nxt:
+                # out and straight back: an excursion below resolution; the mode it
+                # left goes on, its exit event ignored until clearly inside again
+                resumed = segs.pop()
+                disarm = (resumed.event,)
+            # else: a zero-length segment (the orbit on a boundary) is dropped
             z = np.concatenate([y_new, z_hit[self.n:]])
             mode, t = nxt, t_hit
-        raise SimulationError(f"more than {self.options.max_events_per_period} events in one "
-                              "period (chattering?); check the model's events and guards")
+        raise SimulationError(f"more than {opt.max_events_per_period} events in one period "
+                              f"(chattering?) at {self._where()}; check the model's events "
+                              "and guards")
+
+    def _count_map(self) -> None:
+        self.maps += 1
+        if self.maps > self.options.max_period_maps:
+            raise SimulationError(f"no period-one orbit found at {self._where()}: gave up after "
+                                  f"{self.options.max_period_maps} period maps; try another "
+                                  "starting state or nearby parameters")
 
     def _segment(self, mode, t0, t1, event, reset, piece) -> Segment:
         trip = self.system.triplet_for(mode, event, reset)
@@ -177,7 +325,6 @@ class Simulator:
         opt = self.options
         y = np.zeros(self.n) if y0 is None else np.array(y0, float)
         y[self.k_phase] = 0.0
-        free = [i for i in range(self.n) if i != self.k_phase]
         mode = None
         for _ in range(opt.transient_periods):
             segs, y_end, mode = self.run_period(y, mode)
@@ -187,37 +334,95 @@ class Simulator:
             if step <= opt.newton_tol:        # a stick phase forgets the past: done
                 segs, y_end, mode = self.run_period(y, mode)
                 return self._orbit(segs, "simulation", newton_iterations=0)
-        # slow contraction (stick-free): Newton on G(x) = P(x) - x, FD Jacobian
-        def P(x):
+        y, its, info = self._newton(y)
+        segs, _, _ = self.run_period(y)
+        return self._orbit(segs, "simulation+newton", newton_iterations=its, **info)
+
+    def _newton(self, y: np.ndarray):
+        """Fixed point of the period map near y: Newton on G(x) = P(x) - x, FD Jacobian.
+
+        Accepted once |G| is at most newton_tol (or fixed_point_tol / |(J - I)^-1|
+        where the contraction is weak, so that x itself is that accurate), or, when
+        Newton stops making progress near the fixed point, at most 4x the period
+        map's own error (estimated then): a residual the integrator cannot reduce
+        is no reason to fail, a larger one is.
+        Returns (y, iterations, info).
+        """
+        opt = self.options
+        free = [i for i in range(self.n) if i != self.k_phase]
+
+        def P(x, sim=self):
             yy = y.copy()
             yy[free] = x
-            return self.run_period(yy)[1][free]
+            return sim.run_period(yy)[1][free]
 
         x = y[free]
-        G = P(x) - x
-        for it in range(1, opt.newton_maxiter + 1):
-            if np.max(np.abs(G)) <= opt.newton_tol:
-                yy = y.copy()
-                yy[free] = x
-                segs, _, _ = self.run_period(yy)
-                return self._orbit(segs, "simulation+newton", newton_iterations=it - 1)
-            J = np.empty((len(free), len(free)))
-            for j in range(len(free)):
-                h = 1e-7 * max(1.0, abs(x[j]))
-                e = np.zeros(len(free))
-                e[j] = h
-                J[:, j] = (P(x + e) - P(x - e)) / (2 * h)
-            dx = np.linalg.solve(J - np.eye(len(free)), G)
-            # backtrack: P is only piecewise smooth, a full step can leave the
-            # branch of mode sequences the fixed point lies on
-            for _ in range(30):
-                G_new = P(x - dx) - (x - dx)
-                if np.max(np.abs(G_new)) < np.max(np.abs(G)):
-                    break
-                dx = 0.5 * dx
-            x, G = x - dx, G_new
-        raise SimulationError(f"no period-one orbit found at {self.params}: Newton on the period "
-                              f"map did not converge (|P(x)-x| = {np.max(np.abs(G)):.3g})")
+        Px = P(x)
+        noise, gain = None, 1.0                  # gain: |(J - I)^-1|, the error of x per |G|
+        for it in range(opt.newton_maxiter + 1):
+            r = float(np.max(np.abs(Px - x)))
+            if r <= max(min(opt.newton_tol, opt.fixed_point_tol / gain), 4 * (noise or 0.0)):
+                break
+            if it == opt.newton_maxiter:
+                self._no_orbit(f"Newton on the period map did not converge in {it} iterations "
+                               f"(|P(x)-x| = {r:.3g})")
+            # near the fixed point Newton converges fast: a step that does not halve
+            # |G| means the integrator's accuracy is reached (or there is no orbit)
+            near = r <= 1e-7
+            x_new, Px_new, gain = self._newton_step(P, x, Px, 0.5 if near else 1.0,
+                                                    2 if near else opt.max_backtracks)
+            if x_new is None:
+                if near and noise is None:
+                    noise = self._map_noise(P, x, Px)
+                    if r <= 4 * noise:
+                        break
+                self._no_orbit(f"Newton on the period map stalled at |P(x)-x| = {r:.3g}"
+                               + (f", above 4x the period map's error {noise:.2g}"
+                                  if noise is not None else ""))
+            x, Px = x_new, Px_new
+        y = y.copy()
+        y[free] = x
+        return y, it, {"residual": r, "map_error": noise, "fixed_point_error": r * gain}
+
+    def _newton_step(self, P, x, Px, factor: float, backtracks: int):
+        """A Newton step, halved until |G| drops below ``factor`` times its value:
+        (x, P(x), gain), x None if it never does."""
+        m = len(x)
+        J = np.empty((m, m))
+        for j in range(m):
+            h = 1e-7 * max(1.0, abs(x[j]))
+            e = np.zeros(m)
+            e[j] = h
+            J[:, j] = (P(x + e) - P(x - e)) / (2 * h)
+        try:
+            inv = np.linalg.inv(J - np.eye(m))
+        except np.linalg.LinAlgError:
+            self._no_orbit("the period map's Jacobian has an eigenvalue 1 (no contraction)")
+        gain = float(np.max(np.sum(np.abs(inv), axis=1)))
+        if not np.isfinite(gain):
+            self._no_orbit("the period map's Jacobian is not finite")
+        G = Px - x
+        dx, r = inv @ G, np.max(np.abs(G))
+        # backtrack: P is only piecewise smooth, a full step can leave the
+        # branch of mode sequences the fixed point lies on
+        for _ in range(backtracks + 1):
+            Pn = P(x - dx)
+            if np.max(np.abs(Pn - (x - dx))) < factor * r:
+                return x - dx, Pn, gain
+            dx = 0.5 * dx
+        return None, None, gain
+
+    def _map_noise(self, P, x, Px) -> float:
+        """Error of the period map at x: the difference from a finer integration."""
+        opt = self.options
+        fine = SimOptions(**{**opt.__dict__, "rtol": max(opt.rtol / 4, 2.5e-14),
+                             "atol": opt.atol / 4, "max_step": opt.max_step / 2})
+        self._count_map()
+        return float(np.max(np.abs(P(x, Simulator(self.system, self.params, fine)) - Px)))
+
+    def _no_orbit(self, why: str):
+        raise SimulationError(f"no period-one orbit found at {self._where()}: {why}; try nearby "
+                              "parameters or another starting state")
 
     def _orbit(self, segs, method, **info) -> Orbit:
         t0 = segs[0].t_start
