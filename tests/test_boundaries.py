@@ -3,10 +3,11 @@
 Points ON the curves cs1..cs4, ad1 and ad2 are located by bisection in eps on
 the orbit type of the closed-form oracle (vdbvp.audit.vds_oracle, which shares
 no code with the simulator): down to adjacent floats, or to where the oracle
-stops answering (within ~1e-12 of the cs curves and ~1e-10 of the ad curves
-it raises: it searches a slip leaving v = 0 from t0 + 1e-5 on, and a stick
-entered exactly on a switching surface fails its sign check). At those points
-and at +-1e-12 and +-1e-10 from them the simulator must give one of the two
+stops answering (within ~1e-12 of the cs curves and up to ~5e-10 of the ad
+curves it raises: it searches a slip leaving v = 0 from t0 + 1e-5 on, and a
+stick entered exactly on a switching surface fails its sign check; across
+such a gap the points are spaced 1e-10 apart). At those points and at +-1e-12
+and +-1e-10 from the middle the simulator must give one of the two
 neighbouring orbit types and the mean velocity of the limit from both sides
 (continuous across a sliding bifurcation; the oracle's values on the two
 sides agree to 1e-9, which is checked too) to 1e-8.
@@ -50,33 +51,46 @@ def oracle_mean(eps, phi):
 
 @functools.lru_cache(maxsize=None)
 def locate(phi, lo, hi):
-    """(lo, hi, type_lo, type_hi): a bracket of a type change in eps, shrunk by
-    bisection on the oracle's type to adjacent floats or the oracle's silence."""
-    t_lo, t_hi = oracle_type(lo, phi), oracle_type(hi, phi)
-    assert None not in (t_lo, t_hi) and t_lo != t_hi, (phi, lo, hi, t_lo, t_hi)
-    while True:
-        mid = 0.5 * (lo + hi)
-        if not lo < mid < hi:
-            break
-        t = oracle_type(mid, phi)
-        if t == t_lo:
-            lo = mid
-        elif t == t_hi:
-            hi = mid
-        else:               # the oracle fails (or a third type): the bracket is as tight as it gets
-            break
-    return lo, hi, t_lo, t_hi
+    """Every type change of the oracle in eps between lo and hi at phi, as brackets
+    (lo, hi, type_lo, type_hi) shrunk by bisection on the oracle's type to adjacent
+    floats or to where the oracle is silent; a third type in between splits the bracket."""
+    todo, found = [(lo, hi, oracle_type(lo, phi), oracle_type(hi, phi))], []
+    while todo:
+        lo, hi, t_lo, t_hi = todo.pop()
+        assert None not in (t_lo, t_hi) and t_lo != t_hi, (phi, lo, hi, t_lo, t_hi)
+        while True:
+            mid = 0.5 * (lo + hi)
+            if not lo < mid < hi:
+                break
+            t = oracle_type(mid, phi)
+            if t is None and hi - lo > 1e-8:        # silent far from a curve: look beside
+                mid = lo + 0.381966 * (hi - lo)
+                t = oracle_type(mid, phi)
+            if t == t_lo:
+                lo = mid
+            elif t == t_hi:
+                hi = mid
+            elif t is None:                         # the bracket is as tight as it gets
+                break
+            else:                                   # a third type: two curves in between
+                todo.append((mid, hi, t, t_hi))
+                hi, t_hi = mid, t
+        found.append((lo, hi, t_lo, t_hi))
+    return sorted(found)
 
 
-def check_curve_point(phi, lo, hi):
+def check_curve_point(phi, lo, hi, t_lo, t_hi):
     """Problems of the simulator on and next to the curve bracketed by (lo, hi) at phi."""
-    lo, hi, t_lo, t_hi = locate(phi, lo, hi)
     name = CURVES.get(frozenset((t_lo, t_hi)), f"{t_lo}|{t_hi}")
-    assert hi - lo < 2e-10, f"{name} at phi = {phi!r}: oracle bracket [{lo!r}, {hi!r}] is wide"
+    assert hi - lo < 1e-8, f"{name} at phi = {phi!r}: oracle bracket [{lo!r}, {hi!r}] is wide"
     limit = oracle_mean(lo, phi)
     assert oracle_mean(hi, phi) == pytest.approx(limit, abs=1e-9), "oracle mean not continuous"
     mid = 0.5 * (lo + hi)
+    # where the oracle is silent over more than 1e-10, points 1e-10 apart across
+    # that gap: one of them is within 5e-11 of the curve
+    n = int(np.ceil((hi - lo) / 1e-10))
     points = [lo, hi] + [mid + s * d for d in OFFSETS for s in (-1, 1)]
+    points += [lo + (hi - lo) * k / n for k in range(1, n)] if n > 2 else []
     problems = []
     for eps in points:
         where = f"{name} at (eps, phi) = ({eps!r}, {phi!r}), oracle types {t_lo}|{t_hi}"
@@ -108,7 +122,8 @@ FAST_POINTS = {
 @pytest.mark.parametrize("curve", list(FAST_POINTS))
 def test_on_and_next_to_curve(curve):
     phi, lo, hi = FAST_POINTS[curve]
-    name, problems = check_curve_point(phi, lo, hi)
+    (point,) = locate(phi, lo, hi)
+    name, problems = check_curve_point(phi, *point)
     assert name == curve
     assert not problems, "\n".join(problems)
 
@@ -129,12 +144,13 @@ def test_curve_sweep():
     """All curve crossings along eps at 24 phases (about 70 points, 6 simulations each)."""
     brackets = _sweep_brackets(24, 31)
     names, problems = set(), []
-    for phi, lo, hi in brackets:
-        name, probs = check_curve_point(phi, lo, hi)
+    points = [(phi, pt) for phi, lo, hi in brackets for pt in locate(phi, lo, hi)]
+    for phi, pt in points:
+        name, probs = check_curve_point(phi, *pt)
         names.add(name)
         problems += probs
     assert {"cs1", "cs2", "cs3", "cs4", "ad1", "ad2"} <= names, names
-    assert not problems, f"{len(problems)} problem(s) at {len(brackets)} curve points:\n" + \
+    assert not problems, f"{len(problems)} problem(s) at {len(points)} curve points:\n" + \
         "\n".join(problems)
 
 

@@ -16,20 +16,24 @@ shares no code with the package, so it is the reference here:
 Simulated orbits are cached per parameter point, so each orbit is computed
 once however many tests look at it.
 """
+import decimal
 import functools
 import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from vdbvp.audit import vds_oracle as oracle
 from conftest import ALPHA, PAPER_POINTS, draw_by_type
-from vdbvp.errors import SignatureError
+from vdbvp.errors import ParameterError, SignatureError, SimulationError
 from vdbvp.core.signature import check_signature
 from vdbvp.core.simulate import periodic_orbit
 from vdbvp.systems import VDS
 
 TWO_PI = 2 * math.pi
+VDS_PHI = next(v.domain for v in VDS.parameters if v.name == "phi")
 TYPES = ("E1", "E2", "E3", "E4", "E5", "E6")
 PER_TYPE = 12
 SEED = 20180827            # the paper's publication date
@@ -309,3 +313,167 @@ def test_mirror_of_fig4d_is_fig4e():
     mir = sim(eps_e, ALPHA, phi_e)
     assert mir.signature == signature
     np.testing.assert_allclose(mir.switch_times, times, rtol=0, atol=TOL_TIME)
+
+
+# --------------------------------------------------------------------------
+# hypothesis: random points against the oracle
+# --------------------------------------------------------------------------
+# eps from 0.01: below, the oracle's cost grows like 1/eps (its a-priori bound on a
+# slip) and the fixed point of the period map gets ill-conditioned; see test_small_eps.
+RANDOM_POINT = dict(eps=st.floats(0.01, 0.999), alpha=st.floats(0.0, 1.0),
+                    phi=st.floats(0.0, TWO_PI, exclude_max=True))
+
+
+def check_random_point(eps, alpha, phi):
+    try:
+        r = ref(eps, alpha, phi)
+    except (RuntimeError, NotImplementedError) as exc:
+        pytest.fail(f"the oracle fails at {(eps, alpha, phi)}: {exc}")
+    _, problems = compare(eps, alpha, phi, r)
+    assert not problems, "\n".join(problems)
+
+
+@settings(max_examples=30, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(**RANDOM_POINT)
+def test_random_points(eps, alpha, phi):
+    """Orbit type, modes, switching times, mean velocity and x(t) at 30 points."""
+    check_random_point(eps, alpha, phi)
+
+
+@pytest.mark.slow
+@settings(max_examples=500, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(**RANDOM_POINT)
+def test_random_points_wide(eps, alpha, phi):
+    """The same at 500 points."""
+    check_random_point(eps, alpha, phi)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("eps", [1e-3, 1e-4])
+def test_small_eps(eps):
+    """Weak friction: the period map contracts by ~1 - eps per period, so |P(x) - x|
+    must be driven far below newton_tol for v(0) (and the mean) to be right."""
+    for alpha, phi in [(0.5, 1.0), (0.9, 4.0)]:
+        r, orb = ref(eps, alpha, phi), sim(eps, alpha, phi)
+        assert orb.orbit_type == r["orbit_type"] == "E6"
+        assert orb.mean_velocity == pytest.approx(r["mean_velocity"], abs=1e-10)
+        assert orb.segments[0].dense(0.0)[0] == pytest.approx(r["v0"], abs=TOL_V0)
+
+
+# --------------------------------------------------------------------------
+# angles: periodic parameters are reduced exactly modulo the true 2 pi
+# --------------------------------------------------------------------------
+def decimal_two_pi(digits=900):
+    """2 pi by the Gauss-Legendre iteration in decimal arithmetic (independent of
+    the package's Machin formula in integers)."""
+    with decimal.localcontext() as ctx:
+        ctx.prec = digits + 10
+        D = decimal.Decimal
+        a, b, t, p = D(1), D(1) / D(2).sqrt(), D(1) / 4, D(1)
+        for _ in range(12):                    # digits double per iteration
+            a, b, t, p = (a + b) / 2, (a * b).sqrt(), t - p * ((a - b) / 2) ** 2, 2 * p
+        return (a + b) ** 2 / (2 * t)
+
+
+def reduced(x: float) -> float:
+    """float(x mod 2 pi), exact decimal arithmetic rounded once."""
+    with decimal.localcontext() as ctx:
+        ctx.prec = 1000
+        tp = decimal_two_pi()
+        r = decimal.Decimal(x) % tp
+        return float(r + tp if r < 0 else r)
+
+
+ANGLES = [0.0, 1e-300, -1e-300, 1.0, -7.5, 2 * math.pi / 3, TWO_PI, math.nextafter(TWO_PI, 0),
+          2 * math.pi / 3 + 2 * math.pi * 10 ** 9, 123456.789, -1e12, 4e12, -4.4e12]
+
+
+def test_decimal_two_pi_is_two_pi():
+    assert float(decimal_two_pi()) == TWO_PI
+    assert str(decimal_two_pi())[:32] == "6.283185307179586476925286766559"
+
+
+@pytest.mark.parametrize("x", ANGLES)
+def test_wrap_is_exact(x):
+    got = VDS_PHI.wrap(x)
+    assert 0.0 <= got < TWO_PI
+    want = reduced(x)
+    assert got == (0.0 if want >= TWO_PI else want), (x, got, want)
+
+
+@pytest.mark.parametrize("x", [1e13, -1e13, 1e308, -1e308, math.inf, -math.inf, math.nan])
+def test_wrap_refuses_meaningless_angles(x):
+    with pytest.raises(ParameterError) as exc:
+        VDS.parameter_vector({"eps": 0.6, "alpha": 0.456, "phi": x})
+    msg = str(exc.value)
+    assert "\n" not in msg and msg.startswith("parameter phi")
+    if math.isfinite(x):
+        assert "too large to be meaningful" in msg
+
+
+def test_parameter_vector_wraps():
+    p = VDS.parameter_vector({"eps": 0.6, "alpha": 0.456, "phi": -1.0})
+    assert p[0] == 0.6 and p[1] == 0.456 and p[2] == reduced(-1.0)
+
+
+@pytest.mark.parametrize("turns", [1, -3, 10 ** 6, 10 ** 9])
+def test_simulator_at_wrapped_angle(turns):
+    """The orbit at phi + 2 pi k (as a float) is the oracle's at that float reduced exactly."""
+    eps, phi = PAPER_POINTS["fig2"]
+    x = phi + TWO_PI * turns
+    orb = sim(eps, ALPHA, x)
+    r = ref(eps, ALPHA, reduced(x))
+    assert orb.params["phi"] == reduced(x)
+    assert orb.orbit_type == r["orbit_type"] == "E4"
+    assert orb.mean_velocity == pytest.approx(r["mean_velocity"], abs=TOL_MEAN)
+
+
+def test_cli_refuses_huge_angle(capsys):
+    """`vdbvp orbit --phi 1e308` used to print E3 with mean velocity 1e-16."""
+    from vdbvp.app.cli import main
+    assert main(["orbit", "--eps", "0.6", "--alpha", "0.456", "--phi", "1e308"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "phi" in err and "too large to be meaningful" in err
+
+
+# --------------------------------------------------------------------------
+# every loop is bounded: failures are prompt SimulationErrors naming the point
+# --------------------------------------------------------------------------
+def _toy(name, rhs_of):
+    """A one-state system with a forcing phase; rhs_of(x, t, a) gives the modes."""
+    from vdbvp.core.model import HybridSystem, Interval, Periodic
+    s = HybridSystem(name)
+    x = s.state("x")
+    t = s.state("t", Periodic(TWO_PI))
+    a = s.parameter("a", Interval(0, 10))
+    for mode, rhs in rhs_of(x, t, a).items():
+        s.mode(mode, [rhs, 1])
+    return s, x
+
+
+def test_no_fixed_point_fails_promptly():
+    """dx/dt = a: P(x) = x + 2 pi a has no fixed point."""
+    import time
+    s, _ = _toy("drift", lambda x, t, a: {"run": a})
+    s.initial("run")
+    t0 = time.perf_counter()
+    with pytest.raises(SimulationError, match=r"no period-one orbit found at a = 0\.5: .*; try"):
+        periodic_orbit(s, {"a": 0.5})
+    assert time.perf_counter() - t0 < 10
+
+
+def test_chattering_fails_promptly():
+    """Two modes pushing across x = 0 towards each other: Zeno chattering at once."""
+    import time
+    s, x = _toy("chatter", lambda x, t, a: {"up": a, "down": -a})
+    s.event("x", x)
+    s.reset("id")
+    s.transition("up", "x", +1, "id", "down")
+    s.transition("down", "x", -1, "id", "up")
+    s.initial("up")
+    t0 = time.perf_counter()
+    with pytest.raises(SimulationError, match=r"more than 1000 events in one period .*a = 1\.0"):
+        periodic_orbit(s, {"a": 1.0})
+    assert time.perf_counter() - t0 < 10
