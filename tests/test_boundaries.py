@@ -101,8 +101,9 @@ def check_curve_point(phi, lo, hi, t_lo, t_hi):
             continue
         if orb.orbit_type not in (t_lo, t_hi):
             problems.append(f"{where}: simulator type {orb.orbit_type} {orb.signature}")
-        if abs(orb.mean_velocity - limit) > TOL_MEAN:
-            problems.append(f"{where}: mean velocity {orb.mean_velocity!r}, limit {limit!r}")
+        mean = orb.output("mean_velocity")
+        if abs(mean - limit) > TOL_MEAN:
+            problems.append(f"{where}: mean velocity {mean!r}, limit {limit!r}")
         if min(s.duration for s in orb.segments) <= 0:
             problems.append(f"{where}: a segment of no length in {orb.signature}")
     return name, problems
@@ -174,7 +175,7 @@ def test_issue_points(curve):
         orb = periodic_orbit(VDS, {"eps": eps, "alpha": ALPHA, "phi": phi})
         assert r["orbit_type"] in pair
         assert orb.orbit_type in pair, (eps, orb.orbit_type, orb.signature)
-        assert orb.mean_velocity == pytest.approx(r["mean_velocity"], abs=1e-10), eps
+        assert orb.output("mean_velocity") == pytest.approx(r["mean_velocity"], abs=1e-10), eps
 
 
 def test_issue_cs1_mirror():
@@ -182,5 +183,5 @@ def test_issue_cs1_mirror():
     eps, phi = ISSUE_POINTS["cs1"]
     a = periodic_orbit(VDS, {"eps": eps, "alpha": ALPHA, "phi": phi})
     b = periodic_orbit(VDS, {"eps": eps, "alpha": ALPHA, "phi": phi + math.pi})
-    assert b.mean_velocity == pytest.approx(-a.mean_velocity, abs=1e-12)
+    assert b.output("mean_velocity") == pytest.approx(-a.output("mean_velocity"), abs=1e-12)
     assert (a.orbit_type, b.orbit_type) in {("E4", "E5"), ("E3", "E3")}

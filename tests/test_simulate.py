@@ -1,6 +1,6 @@
 """The event-driven simulator (vdbvp.core.simulate) against the closed-form oracle.
 
-The oracle (tests/oracle.py) solves every phase of the VDS in closed form and
+The oracle (vdbvp/audit/vds_oracle.py) solves every phase of the VDS in closed form and
 shares no code with the package, so it is the reference here:
 
 * random parameter points, a quota per orbit type E1..E6: modes, switching
@@ -11,7 +11,14 @@ shares no code with the package, so it is the reference here:
   v(t) -> -v(t - pi), which swaps forward and backward slip;
 * the tangential start of a slip leaving stick (v = 0 and dv/dt = 0);
 * two points found by wider sweeps where the simulator is wrong (a stick exit
-  shorter than max_step is missed; Newton runs away at small eps).
+  shorter than max_step is missed; Newton runs away at small eps);
+* hypothesis: random points against the oracle (30 here, 500 in the slow set);
+* angles: a periodic parameter is reduced exactly modulo the true 2 pi (checked
+  against decimal arithmetic with an independently computed pi), and refused
+  where the float carries no angle;
+* failures are prompt SimulationErrors naming the point (no fixed point, chattering).
+
+Points on and next to the sliding bifurcation curves are in test_boundaries.py.
 
 Simulated orbits are cached per parameter point, so each orbit is computed
 once however many tests look at it.
@@ -358,7 +365,7 @@ def test_small_eps(eps):
     for alpha, phi in [(0.5, 1.0), (0.9, 4.0)]:
         r, orb = ref(eps, alpha, phi), sim(eps, alpha, phi)
         assert orb.orbit_type == r["orbit_type"] == "E6"
-        assert orb.mean_velocity == pytest.approx(r["mean_velocity"], abs=1e-10)
+        assert orb.output("mean_velocity") == pytest.approx(r["mean_velocity"], abs=1e-10)
         assert orb.segments[0].dense(0.0)[0] == pytest.approx(r["v0"], abs=TOL_V0)
 
 
@@ -427,7 +434,7 @@ def test_simulator_at_wrapped_angle(turns):
     r = ref(eps, ALPHA, reduced(x))
     assert orb.params["phi"] == reduced(x)
     assert orb.orbit_type == r["orbit_type"] == "E4"
-    assert orb.mean_velocity == pytest.approx(r["mean_velocity"], abs=TOL_MEAN)
+    assert orb.output("mean_velocity") == pytest.approx(r["mean_velocity"], abs=TOL_MEAN)
 
 
 def test_cli_refuses_huge_angle(capsys):
