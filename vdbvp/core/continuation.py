@@ -60,8 +60,9 @@ class Continuation:
                 f"{n_extra + 1} free parameter(s), got {len(self.free)} "
                 f"({', '.join(self.free) or 'none'})")
         self.p_sym_free = ca.SX.sym("pfree", len(self.free))
+        self.fixed = {k: _wrapped(sysm, k, v) for k, v in self.fixed.items()}
         p_full = ca.vertcat(*[self.p_sym_free[self.free.index(n)] if n in self.free
-                              else float(self.fixed[n]) for n in sysm.parameter_names])
+                              else self.fixed[n] for n in sysm.parameter_names])
         self._p_full_fn = ca.Function("pfull", [self.p_sym_free], [p_full])
         self.u_sym = ca.vertcat(bvp.w_sym, self.p_sym_free)
         G = ca.Function("G", [bvp.w_sym, bvp.p_sym], [ca.vertcat(bvp.F_expr, *extra)])
@@ -109,7 +110,8 @@ class Continuation:
         return BVPSolution(self.bvp, u[: self.bvp.nw].copy(), self.params_of(u))
 
     def u_of(self, w: np.ndarray, params: dict) -> np.ndarray:
-        return np.concatenate([w, [params[k] for k in self.free]])
+        sysm = self.problem.system
+        return np.concatenate([w, [_wrapped(sysm, k, params[k]) for k in self.free]])
 
     def margins(self, u: np.ndarray) -> dict:
         """Admissibility margins {MarginKey: Margin}, from collocation nodes."""
@@ -169,3 +171,9 @@ class Continuation:
 
     def run(self, start: Point, progress=None) -> Branch:
         return self.atlas.run(start, progress=progress)
+
+
+def _wrapped(system, name: str, value) -> float:
+    """A parameter value as the BVP takes it: periodic ones reduced into [0, period)."""
+    var = next(v for v in system.parameters if v.name == name)
+    return float(var.domain.wrap(value)) if isinstance(var.domain, Periodic) else float(value)
