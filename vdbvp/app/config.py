@@ -23,7 +23,6 @@ from ..systems import SystemRefError, resolve
 from .schema import MAX_NTST, Document, RunFileError, read_yaml, run_schema, validate
 
 DEFAULT_SYSTEM = "vds"
-OUTPUTS = ("mean_velocity",)       # the runner's output where a system names none
 MAX_GRID_CELLS = 10_000            # simulations of the discovery grid
 MAX_VERIFY_CELLS = 40_000          # and of its verification grid
 
@@ -368,7 +367,7 @@ class _Builder:
                           f"the plane [{ax.min:g}, {ax.max:g}]")
 
     def user_values(self, at, raw: dict, axes) -> dict:
-        outputs = list(getattr(self.system, "outputs", OUTPUTS))   # HybridSystem.output names
+        outputs = list(self.system.outputs)
         out = {}
         for k, values in raw.items():
             if k not in axes and k not in outputs:
