@@ -551,12 +551,19 @@ def test_output_contract(runs, fig, names):
         assert all(r["alpha"] == ALPHA for r in rows)
         assert all(0 <= r["phi"] < TWO_PI for r in rows)
         assert all(0.001 - 1e-12 <= r["eps"] <= 0.999 + 1e-12 for r in rows)
-        # special points are the labelled CSV rows, in order, at the same parameters
+        # special points are the labelled CSV rows, in order, at the same parameters (where
+        # several meet at one point, e.g. a segment vanishing on a crossing curve, the row
+        # carries one of their labels)
         labelled = [r for r in rows if r["label"]]
-        assert [(s["step"], s["type"]) for s in b["special_points"]] == \
-            [(int(r["step"]), r["label"]) for r in labelled]
-        for s, r in zip(b["special_points"], labelled):
-            assert (s["eps"], s["phi"]) == pytest.approx((r["eps"], r["phi"]), abs=1e-14)
+        at = {}
+        for sp in b["special_points"]:
+            at.setdefault(sp["step"], []).append(sp)
+        assert sorted(at) == [int(r["step"]) for r in labelled]
+        for r in labelled:
+            sps = at[int(r["step"])]
+            assert r["label"] in {sp["type"] for sp in sps}
+            for sp in sps:
+                assert (sp["eps"], sp["phi"]) == pytest.approx((r["eps"], r["phi"]), abs=1e-14)
         assert rows[0]["label"] and rows[-1]["label"]      # both ends are labelled
         # the paper: sliding bifurcations keep the stability; every orbit on the curves is
         # stable (unknown only where the multipliers are undefined, at a labelled end)

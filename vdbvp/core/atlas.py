@@ -201,9 +201,21 @@ class Atlas:
                                          tuple(cur.s + b for b in loc.bracket), c.what,
                                          c.terminal, c.source))
             if c.terminal:
+                self._coinciding(found, c, loc, len(points) - 1, cur, specials)
                 reason = StopReason.BOX if c.kind is PointKind.EP else StopReason.TERMINAL
                 return Stop(reason, f"{c.kind.name}: {c.what}")
         return None
+
+    def _coinciding(self, found, first, loc0, index, cur, specials) -> None:
+        """Other terminal events located at the same point as the one that ends the run
+        (a codimension-two meeting, e.g. a segment vanishing on a crossing curve)."""
+        tol = 1e-8 * (1.0 + abs(loc0.s))
+        for c, loc in found:
+            if c is not first and c.terminal and loc.status is LocateStatus.LOCATED \
+                    and abs(loc.s - loc0.s) <= tol:
+                specials.append(SpecialPoint(c.kind, index, loc.status, abs(loc.value),
+                                             tuple(cur.s + b for b in loc.bracket), c.what,
+                                             True, c.source))
 
     def _locate(self, cur: Point, h: float, c: _Crossing):
         """Where c's event function vanishes between cur (s = 0) and s = h."""

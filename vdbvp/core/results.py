@@ -39,6 +39,12 @@ class PointKind(enum.Enum):
         return self.name
 
 
+# which kind names a point where several special points meet (the CSV has one label)
+LABEL_ORDER = [PointKind.C2, PointKind.CS, PointKind.SS, PointKind.AS, PointKind.GS,
+               PointKind.PD, PointKind.NS, PointKind.BP, PointKind.FP, PointKind.ST,
+               PointKind.SV, PointKind.TG, PointKind.UZ, PointKind.MX, PointKind.EP]
+
+
 class LocateStatus(enum.Enum):
     """How well a special point was located; the value says what it means."""
 
@@ -130,9 +136,11 @@ class Branch:
         return self.wall_time / max(1, self.steps)
 
     def kind_at(self, index: int) -> PointKind | None:
-        """The kind of the special point at row ``index`` (terminal ones first), or None."""
+        """The kind of the special point at row ``index``, or None; where several meet,
+        terminal ones first, then by LABEL_ORDER (a crossing curve before a vanishing
+        segment, anything before an end point)."""
         found = [sp for sp in self.special_points if sp.index == index]
-        found.sort(key=lambda sp: (not sp.terminal, sp.kind is PointKind.EP))
+        found.sort(key=lambda sp: (not sp.terminal, LABEL_ORDER.index(sp.kind)))
         return found[0].kind if found else None
 
     def labels(self) -> list:
