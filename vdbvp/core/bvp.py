@@ -59,7 +59,7 @@ class SignatureProblem:
                                  f"({', '.join(wraps)}); only period-one orbits are supported")
         self.n_wraps = len(wraps)
         self.formulation = "anchored" if wraps else "cyclic"
-        if system.periodic_state is None:
+        if system.phase_index is None:
             raise SignatureError(f"{system.name} has no periodic state to close the orbit on")
 
     def __repr__(self):
@@ -99,7 +99,7 @@ class DiscreteBVP:
         sysm = problem.system
         self.system = sysm
         num = sysm.numeric()
-        self.k_phase, self.period = sysm.periodic_state
+        self.k_phase = sysm.phase_index
         n = len(sysm.states)
         self.unknowns, self.equations = [], []
         offs, pos = [], 0
@@ -120,8 +120,12 @@ class DiscreteBVP:
         for (trip, lab, _), m, (ws, T) in zip(problem.pieces, meshes, segs):
             parts.append((f"{lab} {trip.name} collocation",
                           ca.vertcat(*m.residuals(ws, T, p, f[trip.mode]))))
-        shift = np.zeros(n)
+        # the period stays symbolic in p: right when a parameter of it is a free unknown
+        self.period = sysm.period_expr
+        self.period_of = ca.Function("period", [w, p], [self.period])
+        shift = ca.SX.zeros(n)
         shift[self.k_phase] = self.period * (1 - problem.n_wraps)
+        shifted = problem.n_wraps == 0
         M = len(meshes)
         for i, ((trip, lab, split), m) in enumerate(zip(problem.pieces, meshes)):
             y_end = m.end(segs[i][0])
@@ -135,7 +139,7 @@ class DiscreteBVP:
             closing = j == 0
             rhs = rs[trip.reset](y_end, p) - (shift if closing else 0)
             parts.append((f"link {lab}->{nlab}: y(0) of {nxt.name} = {trip.reset}(y(1) of "
-                          f"{trip.name})" + (" - period shift" if closing and shift.any() else ""),
+                          f"{trip.name})" + (" - period shift" if closing and shifted else ""),
                           y_next - rhs))
         pos = 0
         for name, expr in parts:
@@ -356,9 +360,10 @@ class BVPSolution:
                                 trip.event, trip.reset, dense, trip.name))
             t = segs[-1].t_end
             cut = t if split else None
+        period = float(bvp.period_of(self.w, self.p))
         if anchored:
-            segs = anchor(sysm, segs, bvp.period, k)
-        return Orbit(sysm, self.params, segs, bvp.period, "collocation",
+            segs = anchor(sysm, segs, period, k)
+        return Orbit(sysm, self.params, segs, period, "collocation",
                      {"formulation": bvp.problem.formulation, **self.stats}, solution=self)
 
 

@@ -18,7 +18,11 @@ Contract
   :class:`Rule`; the first rule whose guards are all ``> 0`` wins.
 * At most one state is periodic: the phase of a periodic forcing, which
   advances at unit rate (it is time modulo the period). Crossing a multiple of
-  its period is the Poincare section of the system.
+  its period is the Poincare section of the system. The period may be an
+  expression of parameters (``Periodic(2*pi/omega)``): the user writes the
+  physical equations (``cos(omega*t)``, wrap event ``2*pi/omega - t``) and the
+  toolkit evaluates the period at each parameter point (:meth:`HybridSystem.period`)
+  or keeps it symbolic in the BVP (:attr:`HybridSystem.period_expr`).
 """
 
 from __future__ import annotations
@@ -118,7 +122,9 @@ class Periodic:
         return 0.0 if y >= self.period else y     # within half an ulp below the period: 0
 
     def __str__(self) -> str:
-        return "any real (periodic, period %g)" % self.period
+        per = self.period
+        return "any real (periodic, period %s)" % (
+            "%g" % per if isinstance(per, (int, float)) else per)
 
 
 Domain = Interval | Periodic
@@ -198,10 +204,33 @@ class HybridSystem:
 
     # ---- declarations
     def state(self, name: str, domain: Domain | None = None, description: str = "") -> ca.SX:
+        """A state; ``Periodic(period)`` makes it the forcing phase, where ``period``
+        is a number or an expression of parameters declared before (2*pi/omega)."""
+        if isinstance(domain, Periodic) and not isinstance(domain.period, (int, float)):
+            domain = Periodic(self._period_expression(name, domain.period))
         return self._declare(self.states, name, domain, description)
 
     def parameter(self, name: str, domain: Domain | None = None, description: str = "") -> ca.SX:
+        if isinstance(domain, Periodic) and not isinstance(domain.period, (int, float)):
+            raise ModelError(f"{self.name}: parameter {name!r}: a periodic parameter needs a "
+                             f"constant period, not {domain.period}")
         return self._declare(self.parameters, name, domain, description)
+
+    def _period_expression(self, name: str, period) -> ca.SX:
+        """A forcing period given as an expression: it may use declared parameters only."""
+        try:
+            expr = ca.SX(period)
+        except (NotImplementedError, TypeError, RuntimeError):
+            raise ModelError(f"{self.name}: state {name!r}: the period {period!r} is neither a "
+                             "number nor a CasADi expression of parameters")
+        if expr.numel() != 1:
+            raise ModelError(f"{self.name}: state {name!r}: the period must be a scalar")
+        allowed = [v.symbol for v in self.parameters]
+        for sym in ca.symvar(expr):
+            if not any(ca.is_equal(sym, a) for a in allowed):
+                raise ModelError(f"{self.name}: state {name!r}: the period {expr} uses {sym}, "
+                                 "which is not a parameter declared before this state")
+        return expr
 
     def _declare(self, table, name, domain, description):
         if name in self.state_names + self.parameter_names:
@@ -318,13 +347,46 @@ class HybridSystem:
         return ca.vertcat(*[v.symbol for v in self.parameters])
 
     @property
-    def periodic_state(self) -> tuple[int, float] | None:
-        """(index, period) of the periodic state, or None."""
-        found = [(i, v.domain.period) for i, v in enumerate(self.states)
-                 if isinstance(v.domain, Periodic)]
+    def phase_index(self) -> int | None:
+        """Index of the periodic (forcing phase) state; None for an autonomous system."""
+        found = [i for i, v in enumerate(self.states) if isinstance(v.domain, Periodic)]
         if len(found) > 1:
             raise ModelError(f"{self.name}: at most one periodic state is supported")
         return found[0] if found else None
+
+    @property
+    def period_expr(self) -> ca.SX | None:
+        """The forcing period as an expression of the parameters ``p`` (None: autonomous)."""
+        k = self.phase_index
+        return None if k is None else ca.SX(self.states[k].domain.period)
+
+    def period(self, p) -> float | None:
+        """The forcing period at parameters ``p`` (vector or ``{name: value}``)."""
+        if self.phase_index is None:
+            return None
+        if isinstance(p, dict):
+            p = self.parameter_vector(p)
+        T = float(self.numeric().period(np.asarray(p, float)))
+        if not (math.isfinite(T) and T > 0):
+            raise ParameterError(f"{self.name}: the forcing period {self.period_expr} is {T:g} "
+                                 f"at {dict(zip(self.parameter_names, np.asarray(p).ravel()))}; "
+                                 "it must be finite and > 0")
+        return T
+
+    @property
+    def periodic_state(self) -> tuple[int, float] | None:
+        """(index, period) of the periodic state, or None (autonomous).
+
+        A period that depends on parameters has no single value (ModelError):
+        use :attr:`phase_index` and :meth:`period` (or :attr:`period_expr`)."""
+        k = self.phase_index
+        if k is None:
+            return None
+        expr = self.period_expr
+        if not expr.is_constant():
+            raise ModelError(f"{self.name}: the period {expr} depends on parameters; use "
+                             "phase_index and period(p)")
+        return k, float(ca.evalf(expr))
 
     def triplet_for(self, mode: str, event: str, reset: str) -> Triplet | None:
         for trip in self.triplets.values():
@@ -417,6 +479,8 @@ class NumericSystem:
         self.inside = {m: ca.Function(f"inside_{m}", [y, p], [ca.vertcat(*c.values())])
                        for m, c in system.inside.items() if c}
         self.quad = ca.Function("quad", [y, p], [quad])
+        per = system.period_expr
+        self.period = ca.Function("period", [p], [per if per is not None else ca.SX.nan()])
         self._rates = {}
 
     def event_rate(self, event: str, mode: str) -> ca.Function:

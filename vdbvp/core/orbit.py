@@ -126,9 +126,9 @@ class Orbit:
         r = t % self.period
         seg = next((s for s in self.segments if r <= s.t_end), self.segments[-1])
         y = np.array(seg.dense(r)[:n], float)
-        per = self.system.periodic_state
-        if per is not None:
-            y[per[0]] += t - r
+        k = self.system.phase_index
+        if k is not None:
+            y[k] += t - r
         return y
 
     def displacement(self, t, name: str | None = None) -> np.ndarray:

@@ -37,7 +37,7 @@ def restart_signature(sol, signature: list, drop_tol: float = 1e-6, settings=Non
     pieces, shift = [], 0.0
     for i, s in enumerate(kept):
         if i and s.t_start < kept[i - 1].t_start:
-            shift = bvp.period                       # rotated past the end: next period
+            shift = orbit.period                     # rotated past the end: next period
 
         def state(tau, s=s, shift=shift):
             y = np.array(s.states(s.t_start + tau * s.duration)[:n])

@@ -171,10 +171,10 @@ class Simulator:
         self.p = system.parameter_vector(params)        # periodic parameters wrapped
         self.params = dict(zip(system.parameter_names, (float(x) for x in self.p)))
         self.num = system.numeric()
-        per = system.periodic_state
-        if per is None:
+        self.k_phase = system.phase_index
+        if self.k_phase is None:
             raise ModelError(f"{system.name}: the simulator needs a periodic (forcing phase) state")
-        self.k_phase, self.period = per
+        self.period = system.period(self.p)          # per parameter point (2*pi/omega, say)
         self.n = self.num.n
         self.maps = 0            # period maps run so far (bounded by max_period_maps)
 
