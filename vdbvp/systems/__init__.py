@@ -9,11 +9,13 @@ from pathlib import Path
 
 from ..core.model import HybridSystem
 from ..errors import VdbvpError
+from .friction_belt import make_friction_belt
 from .friction_oscillator import make_friction_oscillator
 from .vds import VDS, make_vds
 
 # name -> factory; a new built-in system is one line here
 SYSTEMS = {"vds": make_vds, "friction_oscillator": make_friction_oscillator}
+SYSTEMS["friction_belt"] = make_friction_belt
 
 
 class SystemRefError(VdbvpError, ValueError):
