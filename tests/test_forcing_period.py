@@ -22,7 +22,7 @@ from vdbvp.core.collocation import Collocation
 from vdbvp.core.conditions import View, zero_drift
 from vdbvp.core.model import HybridSystem, Interval, Periodic
 from vdbvp.core.simulate import periodic_orbit
-from vdbvp.core.solvers import solve_square
+from vdbvp.core.solvers import solve_square, square_nlpsol
 from vdbvp.errors import ModelError, ParameterError
 from vdbvp.systems import SYSTEMS
 
@@ -64,6 +64,8 @@ def forced_oscillator() -> HybridSystem:
         s.triplet(name, mode, event, reset)
     s.quadrature("W_friction", mu * ca.fabs(v))
     s.quadrature("W_forcing", A * ca.cos(om * t) * v)
+    s.output("friction_power", mu * ca.fabs(v), "mean")
+    s.output("amplitude", ca.fabs(x), "max")
     return s
 
 
@@ -100,6 +102,9 @@ def assert_same_orbit(orbit, ref, omega):
                                        rtol=0, atol=TOL)
     for q in ("W_friction", "W_forcing"):
         assert orbit.mean(q) == pytest.approx(omega ** 3 * ref.mean(q), abs=TOL)
+    assert orbit.output("friction_power") == pytest.approx(omega ** 3 * ref.mean("W_friction"),
+                                                           abs=TOL)
+    assert orbit.output("amplitude") == pytest.approx(ref.output("amplitude"), abs=1e-8)
 
 
 @pytest.mark.parametrize("omega", [0.7, 1.3])
@@ -114,7 +119,7 @@ def test_one_bvp_solved_at_two_omegas(systems):
     sysw = systems[0]
     guess = orbits(0.7)[0]
     bvp = discretize(SignatureProblem(sysw, guess.cyclic_signature), Collocation(ntst=12))
-    mean = ca.Function("mean", [bvp.w_sym, bvp.p_sym], [View(bvp).mean("W_friction")])
+    mean = ca.Function("mean", [bvp.w_sym, bvp.p_sym], [View(bvp).output("friction_power")])
     for omega in (0.7, 0.75):
         params = dict(FIXED, omega=omega)
         sol = bvp.solve(params, guess)
@@ -134,14 +139,12 @@ def test_omega_as_a_free_unknown(systems):
     bvp = discretize(SignatureProblem(sysw, guess.cyclic_signature), Collocation(ntst=12))
     om = ca.SX.sym("om")
     p_of = ca.vertcat(*[FIXED[n] for n in ("k", "c", "A", "mu")], om)
-    cond = zero_drift("W_friction", target).build(View(bvp))
+    cond = zero_drift("friction_power", target).build(View(bvp))
     G = ca.Function("G", [bvp.w_sym, bvp.p_sym], [ca.vertcat(bvp.F_expr, cond)])
     u = ca.vertcat(bvp.w_sym, om)
     g = G(bvp.w_sym, p_of)
     empty = ca.SX.sym("none", 0)
-    solver = ca.nlpsol("free", "ipopt", {"x": u, "p": empty, "f": 0, "g": g},
-                       {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-                        "ipopt.tol": 1e-12, "ipopt.hessian_approximation": "limited-memory"})
+    solver = square_nlpsol("free", u, empty, g)
     Gu = ca.Function("Gu", [u, empty], [g])
     Ju = ca.Function("Ju", [u, empty], [ca.jacobian(g, u)])
     u0 = np.concatenate([bvp.guess_from_orbit(guess), [0.75]])

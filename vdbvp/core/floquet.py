@@ -268,8 +268,8 @@ def _jump(system, comp, p, i, mode, event, reset, y_end, next_mode, label) -> Ju
         grad = _vec(comp.grad[event](y_end, p))
         y_plus, G_y = comp.reset[reset](y_end, p)
         y_plus, G_y = _vec(y_plus), np.asarray(G_y, float)
-    elif (event, reset) == ("section", "section") and system.periodic_state is not None:
-        k, period = system.periodic_state     # the cut at a multiple of the period
+    elif (event, reset) == ("section", "section") and system.phase_index is not None:
+        k, period = system.phase_index, system.period(p)   # the cut at a multiple of the period
         grad = -np.eye(n)[k]
         y_plus, G_y = y_end - period * np.eye(n)[k], np.eye(n)
     else:
@@ -454,8 +454,7 @@ def _sliding_entry(comp, p, legs, i) -> list:
 
 
 def _phase_index(system: HybridSystem) -> int | None:
-    per = system.periodic_state
-    return None if per is None else per[0]
+    return system.phase_index
 
 
 # ------------------------------------------------------------------- floquet
