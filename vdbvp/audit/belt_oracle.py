@@ -287,28 +287,33 @@ def exit_rate(tau, kind, p):
     return -p.omega * np.sin(p.omega * tau) - p.V
 
 
-def _return_gap(tau, kind, k, p):
-    """(tau_k - tau - T, mode sequence up to that exit), or (None, None)."""
+def _return_gaps(tau, kind, k_max, p):
+    """For k = 1..k_max: (tau_k - tau - T, mode sequence up to that exit), or (None, None)."""
+    out = [(None, None)] * k_max
     if exit_rate(tau, kind, p) * _S[kind] <= 0:          # no stick ends this way at tau
-        return None, None
+        return out
     phases, exits = stick_exits(tau, kind, 1.5 * p.T, p)
-    if len(exits) < k or exits[k - 1][1] != kind:
-        return None, None
-    t_k, _, i = exits[k - 1]
-    return t_k - tau - p.T, tuple(ph[0] for ph in phases[:i])
+    for k, (t_k, m, i) in enumerate(exits[:k_max]):
+        if m == kind:
+            out[k] = (t_k - tau - p.T, tuple(ph[0] for ph in phases[:i]))
+    return out
+
+
+def _return_gap(tau, kind, k, p):
+    return _return_gaps(tau, kind, k, p)[k - 1]
 
 
 def stick_orbits(p, n_grid=240, k_max=3):
     """Every period-one orbit with stick phases found by the grid of exit times."""
     taus = np.linspace(0.0, p.T, n_grid, endpoint=False)
+    edges = list(taus) + [p.T]
     found = []
     for kind in ("slip_neg", "slip_pos"):
+        table = [_return_gaps(t, kind, k_max, p) for t in taus]
+        table.append(table[0])                          # tau = T is tau = 0
         for k in range(1, k_max + 1):
-            vals = [_return_gap(t, kind, k, p) for t in taus]
-            vals.append(vals[0])                        # tau = T is tau = 0
-            edges = list(taus) + [p.T]
             for j in range(n_grid):
-                (g0, s0), (g1, s1) = vals[j], vals[j + 1]
+                (g0, s0), (g1, s1) = table[j][k - 1], table[j + 1][k - 1]
                 if g0 is None or g1 is None or s0 != s1 or g0 * g1 > 0:
                     continue
                 orb = _polish(kind, k, edges[j], edges[j + 1], s0, p)
@@ -397,22 +402,43 @@ def slip_orbit_from(y, p, tol=1e-12, maxiter=30):
     return None
 
 
+@dataclass
+class Found:
+    """The isolated period-one orbits found, and ``family``: why there is a family of
+    non-isolated period-one orbits as well (None if there is none)."""
+
+    orbits: list
+    family: str | None = None
+
+
 def periodic_orbits(omega, F, V, n_grid=240, seeds=()):
     """All period-one orbits found: the pure slip (closed form, if it is an orbit), the
     stick orbits (grid of exit times) and crossing orbits (Newton from the pure slip's
-    state, from the state the motion from rest reaches and from ``seeds``)."""
+    state, from the state the motion from rest reaches and from ``seeds``).
+
+    At omega = 1/n the pure slips form a family (``Found.family``); orbits with
+    a multiplier 1 (a stick orbit touching that family) are left out with it."""
     p = Params(float(omega), float(F), float(V))
-    out = []
-    slip = pure_slip_orbit(p)
-    if slip is not None:
-        out.append(slip)
-    out += stick_orbits(p, n_grid)
+    out, family = [], None
+    try:
+        slip = pure_slip_orbit(p)
+        if slip is not None:
+            out.append(slip)
+    except NotIsolated as exc:
+        family = str(exc)
+    for orb in stick_orbits(p, n_grid):
+        if abs(orb.multiplier - 1) < ISOLATION_TOL:
+            family = family or f"a stick orbit with multiplier {orb.multiplier!r}"
+        else:
+            out.append(orb)
     rest = attractor(omega, F, V, periods=60).states[-1][1:]
     for y in [(p.F + p.K, 0.0), rest, *seeds]:
         orb = slip_orbit_from(y, p)
-        if orb is not None and not any(_same(orb, o) for o in out):
+        # the pure slip has its closed form above (where it is a family, Newton lands on
+        # some member of it)
+        if orb is not None and orb.kind == "crossing" and not any(_same(orb, o) for o in out):
             out.append(orb)
-    return out
+    return Found(out, family)
 
 
 # --------------------------------------------------------------------------

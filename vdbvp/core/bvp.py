@@ -20,11 +20,12 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy.sparse.linalg import splu
 
 from .collocation import Collocation, SegmentMesh
 from ..errors import ParameterError, SignatureError, SolverError
 from .model import HybridSystem
-from .orbit import Orbit, Segment, anchor
+from .orbit import ISOLATION_TOL, Orbit, Segment, anchor, not_isolated
 from .signature import check_signature
 from .solvers import solve_square, square_nlpsol
 
@@ -61,6 +62,12 @@ class SignatureProblem:
         self.formulation = "anchored" if wraps else "cyclic"
         if system.phase_index is None:
             raise SignatureError(f"{system.name} has no periodic state to close the orbit on")
+
+    @classmethod
+    def for_orbit(cls, orbit: Orbit, splits=()) -> "SignatureProblem":
+        """The problem of an orbit's own signature: cyclic where the orbit has events,
+        anchored (one segment closed through the wrap) where it has none."""
+        return cls(orbit.system, orbit.bvp_signature, splits)
 
     def __repr__(self):
         sp = f", splits={list(self.splits)}" if self.splits else ""
@@ -141,10 +148,13 @@ class DiscreteBVP:
             parts.append((f"link {lab}->{nlab}: y(0) of {nxt.name} = {trip.reset}(y(1) of "
                           f"{trip.name})" + (" - period shift" if closing and shifted else ""),
                           y_next - rhs))
+            if closing:
+                closing_part = len(parts) - 1
         pos = 0
         for name, expr in parts:
             self.equations.append(_Block(name, pos, pos + expr.numel()))
             pos += expr.numel()
+        self.closing = self.equations[closing_part]       # the link that closes the cycle
         self.F_expr = ca.vertcat(*[e for _, e in parts])
         self.F = ca.Function("F", [w, p], [self.F_expr])
         self.J = ca.Function("J", [w, p], [ca.jacobian(self.F_expr, w)])
@@ -263,7 +273,31 @@ class DiscreteBVP:
                               "is no orbit; start from a guess of this signature (IPOPT status "
                               f"{stats['ipopt_status']}, largest residual {stats['residual']:.3g})",
                               None, stats)
+        stats["isolation"] = self.isolation(w, p)
+        if stats["isolation"] < ISOLATION_TOL:      # a member of a family: no one answer
+            raise not_isolated(f"signature {{{', '.join(self.problem.signature)}}} at "
+                               f"{self.param_dict(p)}", stats["isolation"])
         return BVPSolution(self, w, p, stats)
+
+    def isolation(self, w, p) -> float:
+        """Smallest singular value of I - M, M the Jacobian of the discrete period map
+        (y(0) of the first piece -> its image through the closing link): the Schur
+        complement of the BVP Jacobian on the closing link. ~0 where the orbit is one
+        of a family (J is singular); nan where the rest of J is singular too (an event
+        reached tangentially), which says nothing about isolation."""
+        J = self.J(w, p).sparse().tocsr()
+        n = len(self.system.states)
+        c = np.arange(self.offsets[0], self.offsets[0] + n)
+        r0, r1 = self.closing.start, self.closing.stop
+        rows = np.r_[0:r0, r1:J.shape[0]]
+        cols = np.setdiff1d(np.arange(J.shape[1]), c)
+        try:
+            lu = splu(J[rows][:, cols].tocsc())
+        except RuntimeError:
+            return float("nan")
+        X = lu.solve(J[rows][:, c].toarray())
+        S = J[r0:r1][:, c].toarray() - J[r0:r1][:, cols] @ X
+        return float(np.linalg.svd(S, compute_uv=False).min())
 
     def parameter_values(self, params) -> np.ndarray:
         names = self.system.parameter_names

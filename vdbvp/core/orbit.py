@@ -7,8 +7,27 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import SimulationError, SolverError
 from .model import HybridSystem
 from .signature import classify, cyclic_modes
+
+# smallest singular value of (period map Jacobian - I) below which a period-one
+# orbit counts as one of a family: the simulator's finite differences are good
+# to ~1e-6, the collocation Jacobian to rounding
+ISOLATION_TOL = 1e-5
+
+
+class NotIsolatedError(SimulationError, SolverError):
+    """The period-one orbit is not isolated: it lies in a family of period-one orbits
+    (a multiplier 1 of the period map), so no single orbit is the answer."""
+
+
+def not_isolated(what: str, sigma: float) -> NotIsolatedError:
+    return NotIsolatedError(
+        f"{what}: not isolated: a family of period-one orbits (isolation {sigma:.2g} < "
+        f"{ISOLATION_TOL:g}: the period map has a multiplier 1 or fixed points next to this "
+        "one), e.g. an undamped oscillation whose free period divides the forcing period; "
+        "change a parameter")
 
 
 @dataclass
@@ -65,9 +84,16 @@ class Orbit:
 
     @property
     def cyclic_signature(self) -> list:
-        """The signature without the artificial cut at t = 0 (no wrap triplets)."""
+        """The signature without the artificial cut at t = 0 (no wrap triplets); empty
+        for an orbit without events (a pure slip)."""
         wrap = self.system.wrap
         return [s.triplet for s in self.segments if (s.event, s.reset) != wrap]
+
+    @property
+    def bvp_signature(self) -> list:
+        """The signature to continue this orbit with: the cyclic one, or, for an orbit
+        without events, the anchored one (one segment ended by the wrap or section)."""
+        return self.cyclic_signature or self.signature
 
     @property
     def cyclic_modes(self) -> tuple:

@@ -46,7 +46,12 @@ def check_signature(system: HybridSystem, signature: list, cyclic: bool = True) 
     naming the broken link.
     """
     if not signature:
-        raise SignatureError("the signature is empty; give at least one triplet")
+        wraps = [t.name for t in system.triplets.values()
+                 if system.wrap and (t.event, t.reset) == system.wrap]
+        raise SignatureError("the signature is empty; give at least one triplet (an orbit "
+                             "without events is one segment ended by the wrap: "
+                             f"{' or '.join(wraps) or 'declare a wrap triplet'}; "
+                             "Orbit.bvp_signature chooses it)")
     trips = []
     for k, name in enumerate(signature):
         if name not in system.triplets:

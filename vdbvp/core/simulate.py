@@ -37,7 +37,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from ..errors import ModelError, SimulationError
 from .model import HybridSystem
-from .orbit import Orbit, Segment
+from .orbit import ISOLATION_TOL, Orbit, Segment, not_isolated
 from .pyfun import python_function
 
 
@@ -438,5 +438,37 @@ def _shifted(fn, t0):
 
 
 def periodic_orbit(system: HybridSystem, params: dict, options: SimOptions = SimOptions()) -> Orbit:
-    """Periodic orbit of ``system`` at ``params`` by exact simulation."""
-    return Simulator(system, params, options).periodic_orbit()
+    """Periodic orbit of ``system`` at ``params`` by exact simulation; raises
+    :class:`~vdbvp.core.orbit.NotIsolatedError` where it is one of a family."""
+    sim = Simulator(system, params, options)
+    orbit = sim.periodic_orbit()
+    orbit.info["isolation"] = isolation(sim, orbit)
+    if orbit.info["isolation"] < ISOLATION_TOL:
+        raise not_isolated(f"{system.name} at {sim.params}", orbit.info["isolation"])
+    return orbit
+
+
+def isolation(sim: Simulator, orbit: Orbit, h: float = 1e-6) -> float:
+    """How far the orbit is from being one of a family of fixed points of the period
+    map P (~0 for a family), from P at y0 +- h e_j in the non-phase states:
+
+    * the smallest singular value of dP/dy - I (central differences);
+    * the smallest |G(y0 +- h e_j)| / h, G = P(y) - y: a neighbour that is a fixed
+      point too. Where the orbit bounds a family (it touches a switching surface
+      that the family members inside do not reach), P is not differentiable
+      there, but the neighbours on the family's side are fixed points exactly.
+
+    Newton alone cannot tell: on a family every point is a fixed point, and an
+    orbit reached by simulation never formed the Jacobian at all."""
+    y0 = np.array(orbit.segments[0].states(0.0)[: sim.n], float)
+    y0[sim.k_phase] = 0.0
+    free = [i for i in range(sim.n) if i != sim.k_phase]
+    J = np.empty((len(free), len(free)))
+    sides = []
+    for c, j in enumerate(free):
+        e = np.zeros(sim.n)
+        e[j] = h * max(1.0, abs(y0[j]))
+        G = [sim.run_period(y0 + s * e)[1][free] - (y0 + s * e)[free] for s in (1, -1)]
+        J[:, c] = (G[0] - G[1]) / (2 * e[j])
+        sides += [np.max(np.abs(g)) / e[j] for g in G]
+    return float(min(np.linalg.svd(J, compute_uv=False).min(), min(sides)))
