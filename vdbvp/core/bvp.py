@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy.integrate import solve_ivp
 from scipy.sparse.linalg import splu
 
 from .collocation import Collocation, SegmentMesh
@@ -33,10 +34,15 @@ from .solvers import solve_square, square_nlpsol
 class SignatureProblem:
     """The BVP model of one signature: segments, links, closure (no discretisation)."""
 
-    def __init__(self, system: HybridSystem, signature: list, splits=()):
+    def __init__(self, system: HybridSystem, signature: list, splits=(),
+                 open_section: bool = False):
         """``splits``: 0-based indices of segments cut in two at an interior point
-        (no event there; conditions such as adding-sliding act on the cut)."""
+        (no event there; conditions such as adding-sliding act on the cut).
+        ``open_section`` (autonomous systems): the section triplet does not have to
+        end on the section; the phase is then free, and a phase condition
+        (:func:`vdbvp.core.phase.integral_phase`) must be added to fix it."""
         self.system = system
+        self.open_section = bool(open_section)
         self.signature = list(signature)
         self.triplets = check_signature(system, self.signature, cyclic=True)
         self.splits = tuple(sorted(set(splits)))
@@ -60,8 +66,13 @@ class SignatureProblem:
                                  f"({', '.join(wraps)}); only period-one orbits are supported")
         self.n_wraps = len(wraps)
         self.formulation = "anchored" if wraps else "cyclic"
-        if system.phase_index is None:
-            raise SignatureError(f"{system.name} has no periodic state to close the orbit on")
+        if self.open_section and system.phase_index is not None:
+            raise SignatureError(f"a phase condition is for autonomous systems; {system.name} "
+                                 f"has the forcing phase {system.state_names[system.phase_index]}, "
+                                 "whose wrap fixes the phase")
+        if self.open_section and not wraps:
+            raise SignatureError(f"signature {self.signature} has no section triplet to open: its "
+                                 "events fix the phase; no phase condition is needed")
 
     @classmethod
     def for_orbit(cls, orbit: Orbit, splits=()) -> "SignatureProblem":
@@ -71,6 +82,7 @@ class SignatureProblem:
 
     def __repr__(self):
         sp = f", splits={list(self.splits)}" if self.splits else ""
+        sp += ", open section" if self.open_section else ""
         return f"SignatureProblem({self.system.name}, {self.signature}, {self.formulation}{sp})"
 
     def piece_index(self, segment: int, part: str = "") -> int:
@@ -127,12 +139,17 @@ class DiscreteBVP:
         for (trip, lab, _), m, (ws, T) in zip(problem.pieces, meshes, segs):
             parts.append((f"{lab} {trip.name} collocation",
                           ca.vertcat(*m.residuals(ws, T, p, f[trip.mode]))))
-        # the period stays symbolic in p: right when a parameter of it is a free unknown
-        self.period = sysm.period_expr
+        # the period stays symbolic in p (right when a parameter of it is a free unknown);
+        # an autonomous orbit's period is free: the sum of the durations
+        if self.k_phase is None:
+            self.period = sum(self.duration_expr(i) for i in range(len(meshes)))
+        else:
+            self.period = sysm.period_expr
         self.period_of = ca.Function("period", [w, p], [self.period])
         shift = ca.SX.zeros(n)
-        shift[self.k_phase] = self.period * (1 - problem.n_wraps)
-        shifted = problem.n_wraps == 0
+        if self.k_phase is not None:
+            shift[self.k_phase] = self.period * (1 - problem.n_wraps)
+        shifted = self.k_phase is not None and problem.n_wraps == 0
         M = len(meshes)
         for i, ((trip, lab, split), m) in enumerate(zip(problem.pieces, meshes)):
             y_end = m.end(segs[i][0])
@@ -142,7 +159,9 @@ class DiscreteBVP:
             if split:                                   # an interior cut: continuity only
                 parts.append((f"link {lab}->{nlab}: continuity at the cut", y_next - y_end))
                 continue
-            parts.append((f"{lab} {trip.name} ends on {trip.event} = 0", ev[trip.event](y_end, p)))
+            if not (problem.open_section and (trip.event, trip.reset) == sysm.wrap):
+                parts.append((f"{lab} {trip.name} ends on {trip.event} = 0",
+                              ev[trip.event](y_end, p)))
             closing = j == 0
             rhs = rs[trip.reset](y_end, p) - (shift if closing else 0)
             parts.append((f"link {lab}->{nlab}: y(0) of {nxt.name} = {trip.reset}(y(1) of "
@@ -196,6 +215,11 @@ class DiscreteBVP:
         return ca.mmax(vals) if out.reduce == "max" else ca.mmin(vals)
 
     # ---- layout
+    def start_time(self, w) -> float:
+        """Physical time at the start of the first piece: its phase state, or 0 for an
+        autonomous system (whose time origin is arbitrary)."""
+        return 0.0 if self.k_phase is None else float(w[self.offsets[0] + self.k_phase])
+
     def segment_unknowns(self, w, i: int):
         o = self.offsets[i]
         nv = self.meshes[i].nvar
@@ -383,9 +407,9 @@ class BVPSolution:
         for i, ((trip, _, split), m) in enumerate(zip(bvp.problem.pieces, bvp.meshes)):
             ws, T = bvp.segment_unknowns(self.w, i)
             ws = np.asarray(ws, float)
-            t0 = float(ws[k]) if t is None else t
+            t0 = self.bvp.start_time(self.w) if t is None else t
             dense = _CollocationDense(m, ws, float(T), t0, self.p,
-                                      [bvp._quad[q] for q in qnames])
+                                      [bvp._quad[q] for q in qnames], bvp._num.rhs[trip.mode])
             if cut is not None:                  # second part of a split segment: rejoin
                 first = segs.pop()
                 dense = _Joined(first.dense, t0, dense, len(sysm.states))
@@ -395,7 +419,7 @@ class BVPSolution:
             t = segs[-1].t_end
             cut = t if split else None
         period = float(bvp.period_of(self.w, self.p))
-        if anchored:
+        if anchored and k is not None:                  # autonomous: starts where it starts
             segs = anchor(sysm, segs, period, k)
         return Orbit(sysm, self.params, segs, period, "collocation",
                      {"formulation": bvp.problem.formulation, **self.stats}, solution=self)
@@ -411,6 +435,9 @@ class _Joined:
     def states(self, t: float) -> np.ndarray:
         return (self.a if t <= self.t_cut else self.b).states(t)
 
+    def refined_states(self, t: float) -> np.ndarray:
+        return (self.a if t <= self.t_cut else self.b).refined_states(t)
+
     def __call__(self, t: float) -> np.ndarray:
         if t <= self.t_cut:
             return self.a(t)
@@ -422,9 +449,9 @@ class _Joined:
 class _CollocationDense:
     """Dense output of a collocation segment in physical time: states, then quadratures."""
 
-    def __init__(self, mesh: SegmentMesh, ws, T, t0, p, quads):
+    def __init__(self, mesh: SegmentMesh, ws, T, t0, p, quads, rhs=None):
         self.poly, self.T, self.t0, self.p = mesh.polynomial(ws), T, t0, p
-        self.mesh, self.quads = mesh, quads
+        self.mesh, self.quads, self.rhs = mesh, quads, rhs
         g, wts = np.polynomial.legendre.leggauss(mesh.d + 2)
         self.gx, self.gw = 0.5 * (g + 1), 0.5 * wts
         # running integrals at the mesh points
@@ -442,6 +469,22 @@ class _CollocationDense:
         """States only (no quadrature work): what margins and plots need."""
         tau = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 0.0
         return self.poly(tau)
+
+    def refined_states(self, t: float) -> np.ndarray:
+        """States at t integrated (DOP853, tight) with the mode's field from the mesh
+        point before t: mesh-point values are superconvergent, O(h^(2 NCOL)), the
+        polynomial between them only O(h^(NCOL+1)) (~1e-8 at default meshes), which
+        is too coarse for an output such as the largest x of an orbit."""
+        tau = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 0.0
+        k = int(np.clip(np.searchsorted(self.mesh.mesh, tau, side="right") - 1, 0,
+                        self.mesh.ntst - 1))
+        t_k, y_k = self.t0 + self.mesh.mesh[k] * self.T, self.poly(self.mesh.mesh[k])
+        if self.rhs is None or t <= t_k:
+            return self.poly(tau)
+        n = len(y_k)
+        sol = solve_ivp(lambda s, y: np.asarray(self.rhs(y, self.p)).ravel()[:n], (t_k, t), y_k,
+                        method="DOP853", rtol=1e-13, atol=1e-14)
+        return sol.y[:, -1]
 
     def __call__(self, t: float) -> np.ndarray:
         tau = min(max((t - self.t0) / self.T, 0.0), 1.0) if self.T > 0 else 0.0

@@ -199,7 +199,8 @@ class HybridSystem:
     quadratures: dict = field(default_factory=dict)
     orbit_types: dict = field(default_factory=dict)  # name -> cyclic mode tuple
     outputs: dict = field(default_factory=dict)      # name -> Output
-    wrap: tuple | None = None  # (event name, reset name) of the period wrap
+    wrap: tuple | None = None  # (event name, reset name) of the period wrap or the section
+    section_direction: int = 0  # autonomous systems: the section's crossing direction
     _numeric: object = field(default=None, repr=False)
 
     # ---- declarations
@@ -275,6 +276,9 @@ class HybridSystem:
                 raise ModelError(f"{self.name}: transition uses unknown {kind} {key!r}")
         if direction not in (-1, 1):
             raise ModelError(f"{self.name}: transition direction must be +1 or -1")
+        if self.section_direction and event == self.wrap[0]:
+            raise ModelError(f"{self.name}: event {event!r} is the Poincaré section; a "
+                             "transition needs an event of its own")
         self.transitions[(mode, event)] = Transition(mode, event, direction, reset,
                                                      self._rules(to))
         self._numeric = None
@@ -328,6 +332,28 @@ class HybridSystem:
     def set_wrap(self, event: str, reset: str) -> None:
         """Name the event and reset that wrap the periodic state (h_2π, g_2π)."""
         self.wrap = (event, reset)
+
+    def set_section(self, event: str, reset: str, direction: int) -> None:
+        """An autonomous system's Poincaré section: ``event`` crossing zero in
+        ``direction`` (+1 upwards, -1 downwards), with an identity ``reset``.
+
+        It plays the wrap's part: it cuts orbits (the one segment of an orbit
+        without events ends on it, a section triplet (mode, event, reset) names
+        the cut piece), and it fixes the phase of such an orbit in the BVP, whose
+        period is free (the sum of the durations). It is no physical transition."""
+        if self.phase_index is not None:
+            raise ModelError(f"{self.name}: set_section is for autonomous systems; this one has "
+                             "a forcing phase, whose wrap (set_wrap) is the section")
+        for kind, key, table in (("event", event, self.events), ("reset", reset, self.resets)):
+            if key not in table:
+                raise ModelError(f"{self.name}: set_section uses unknown {kind} {key!r}")
+        if direction not in (-1, 1):
+            raise ModelError(f"{self.name}: section direction must be +1 or -1")
+        if any(e == event for (_, e) in self.transitions):
+            raise ModelError(f"{self.name}: the section event {event!r} also ends a mode; "
+                             "give the section an event of its own")
+        self.wrap = (event, reset)
+        self.section_direction = direction
 
     # ---- views
     @property

@@ -188,13 +188,14 @@ def _shifted(seg: Segment, shift: float, k: int, t0: float, t1: float, triplet, 
         z = np.array(fn(t + shift), float)
         z[k] -= shift
         return z
-    fast = getattr(seg.dense, "states", None)
-    if fast is not None:
-        def states(t):
-            z = np.array(fast(t + shift), float)
-            z[k] -= shift
-            return z
-        dense.states = states
+    for attr in ("states", "refined_states"):
+        fast = getattr(seg.dense, attr, None)
+        if fast is not None:
+            def states(t, fast=fast):
+                z = np.array(fast(t + shift), float)
+                z[k] -= shift
+                return z
+            setattr(dense, attr, states)
     return Segment(seg.mode, t0 - shift, t1 - shift, event, reset, dense, triplet)
 
 
@@ -228,14 +229,15 @@ def anchor(system: HybridSystem, segs: list, period: float, k: int) -> list:
 
 def _extreme(orbit: Orbit, expr, sign: float, samples: int = 48) -> float:
     """max (sign +1) or min (sign -1) of expr(y, p) over the orbit: Chebyshev samples of
-    each segment, the best refined by a bounded scalar search."""
+    each segment, the best refined by a bounded scalar search; where the dense output
+    offers ``refined_states`` (collocation), the value at the extremum is taken from it."""
     import casadi as ca
     from scipy.optimize import minimize_scalar
     sysm = orbit.system
     f = ca.Function("out", [sysm.y, sysm.p], [expr])
     p = sysm.parameter_vector(orbit.params)
     n = len(sysm.states)
-    best = -np.inf
+    best, where = -np.inf, None
     x = 0.5 * (1 - np.cos(np.linspace(0, np.pi, samples)))
     for seg in orbit.segments:
         def g(t, seg=seg):
@@ -243,9 +245,14 @@ def _extreme(orbit: Orbit, expr, sign: float, samples: int = 48) -> float:
         ts = seg.t_start + x * seg.duration
         vals = [g(t) for t in ts]
         q = int(np.argmax(vals))
-        best = max(best, vals[q])
+        if vals[q] > best:
+            best, where = vals[q], (seg, ts[q])
         if 0 < q < samples - 1:
             r = minimize_scalar(lambda t: -g(t), bounds=(ts[q - 1], ts[q + 1]), method="bounded",
                                 options={"xatol": 1e-12})
-            best = max(best, -float(r.fun))
+            if -float(r.fun) > best:
+                best, where = -float(r.fun), (seg, float(r.x))
+    refine = getattr(where[0].dense, "refined_states", None) if where else None
+    if refine is not None:           # the argmax is good to ~1e-8, the value then to ~1e-16
+        best = sign * float(f(np.asarray(refine(where[1]))[:n], p))
     return sign * best

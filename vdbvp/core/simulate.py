@@ -171,9 +171,7 @@ class Simulator:
         self.p = system.parameter_vector(params)        # periodic parameters wrapped
         self.params = dict(zip(system.parameter_names, (float(x) for x in self.p)))
         self.num = system.numeric()
-        self.k_phase = system.phase_index
-        if self.k_phase is None:
-            raise ModelError(f"{system.name}: the simulator needs a periodic (forcing phase) state")
+        self.k_phase = system.phase_index            # None: autonomous (see poincare.py)
         self.period = system.period(self.p)          # per parameter point (2*pi/omega, say)
         self.n = self.num.n
         self.maps = 0            # period maps run so far (bounded by max_period_maps)
@@ -247,8 +245,10 @@ class Simulator:
                         f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
                 if br is not None:
                     hits.append((self._root(lambda t, w=w: w.g(piece(t)), *br), w.tr))
-            if solver.y[k] >= t_section:         # the section: the phase reaching t_section
-                hits.append((self._root(lambda t: piece(t)[k] - t_section, t_old, solver.t), None))
+            # the section: the phase (time itself if autonomous) reaching t_section
+            if (solver.y[k] if k is not None else solver.t) >= t_section:
+                hits.append((self._root(lambda t: (piece(t)[k] if k is not None else t)
+                                        - t_section, t_old, solver.t), None))
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
                 piece.breaks[-1] = t_hit
@@ -271,6 +271,9 @@ class Simulator:
     # ---- one forcing period
     def run_period(self, y0: np.ndarray, mode: str | None = None, t0: float = 0.0):
         """Flow from phase t0 to t0 + period; returns (segments, y_end, mode_end)."""
+        if self.k_phase is None:
+            raise ModelError(f"{self.system.name} is autonomous: it has no forcing period; use "
+                             "vdbvp.core.poincare for its section map")
         self._count_map()
         sysm, num, opt = self.system, self.num, self.options
         z = np.concatenate([np.asarray(y0, float), np.zeros(num.nq)])
@@ -440,6 +443,9 @@ def _shifted(fn, t0):
 def periodic_orbit(system: HybridSystem, params: dict, options: SimOptions = SimOptions()) -> Orbit:
     """Periodic orbit of ``system`` at ``params`` by exact simulation; raises
     :class:`~vdbvp.core.orbit.NotIsolatedError` where it is one of a family."""
+    if system.phase_index is None:                   # autonomous: the Poincaré map
+        from .poincare import periodic_orbit as autonomous_orbit
+        return autonomous_orbit(system, params, options=options)
     sim = Simulator(system, params, options)
     orbit = sim.periodic_orbit()
     orbit.info["isolation"] = isolation(sim, orbit)

@@ -11,11 +11,13 @@ from ..core.model import HybridSystem
 from ..errors import VdbvpError
 from .friction_belt import make_friction_belt
 from .friction_oscillator import make_friction_oscillator
+from .stick_slip_belt import make_stick_slip_belt
 from .vds import VDS, make_vds
 
 # name -> factory; a new built-in system is one line here
 SYSTEMS = {"vds": make_vds, "friction_oscillator": make_friction_oscillator}
 SYSTEMS["friction_belt"] = make_friction_belt
+SYSTEMS["stick_slip_belt"] = make_stick_slip_belt
 
 
 class SystemRefError(VdbvpError, ValueError):
