@@ -283,8 +283,8 @@ def test_friction_oscillator_stick_orbit_has_rank_one_period_map():
 def test_friction_oscillator_rest_orbit():
     """At rest all period: x is neutral (a continuum of rest states), v returns to 0."""
     params = dict(k=2.0, c=0.2, A=0.4, mu=0.5)
-    orbit = _sim(FO, **params)
-    assert orbit.orbit_type == "rest"
+    orbit = periodic_orbit(FO, params, allow_family=True)     # rest states: a family in x
+    assert orbit.orbit_type == "rest" and orbit.info["isolated"] is False
     fl = fq.floquet(orbit)
     assert fl.status is fq.Status.OK, fl.message
     np.testing.assert_allclose(fl.multipliers, [1.0, 0.0], rtol=0, atol=1e-12)

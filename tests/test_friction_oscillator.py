@@ -153,7 +153,10 @@ def system():
 @pytest.fixture(scope="module", params=list(POINTS), ids=list(POINTS))
 def case(request, system):
     params, kind = POINTS[request.param]
-    return params, kind, periodic_orbit(system, params), ref_orbit(**params)
+    # at rest every x with |k x| small enough is a rest state: a family, allowed here
+    orbit = periodic_orbit(system, params, allow_family=kind == "rest")
+    assert orbit.info["isolated"] is (kind != "rest")
+    return params, kind, orbit, ref_orbit(**params)
 
 
 def test_modes_triplets_and_orbit_type(case):

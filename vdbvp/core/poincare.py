@@ -53,7 +53,7 @@ class PoincareSimulator(Simulator):
     """Event-driven simulation of an autonomous system and its section map."""
 
     def __init__(self, system: HybridSystem, params: dict, options: SimOptions = SimOptions(),
-                 poincare: PoincareOptions = PoincareOptions()):
+                 poincare: PoincareOptions = PoincareOptions(), allow_family: bool = False):
         if system.phase_index is not None:
             raise ModelError(f"{system.name} has a forcing phase: its period map is "
                              "vdbvp.core.simulate.periodic_orbit, not a Poincaré section")
@@ -61,7 +61,7 @@ class PoincareSimulator(Simulator):
             raise ModelError(f"{system.name} is autonomous but declares no Poincaré section; "
                              "add s.set_section(event, reset, direction)")
         super().__init__(system, params, options)
-        self.poincare = poincare
+        self.poincare, self.allow_family = poincare, allow_family
         event = system.events[system.wrap[0]]
         self.h = python_function(ca.Function("section", [system.y, system.p], [event]))
         self.h_many = ca.Function("section", [system.y, system.p], [event]).map(
@@ -222,16 +222,19 @@ class PoincareSimulator(Simulator):
             free = [i for i in range(self.n) if i != j]
             info["isolation"] = self._isolation(self._jacobian(
                 lambda s: self.return_map(self._on_section(y, free, s, j))[1][free] - s, y[free]))
-        if info["isolation"] < ISOLATION_TOL:
+        info["isolated"] = info["isolation"] >= ISOLATION_TOL
+        if not (info["isolated"] or self.allow_family):
             raise not_isolated(f"{self.system.name} at {self.params}", info["isolation"])
         period = segs[-1].t_end
         return Orbit(self.system, self.params, segs, period, method, info)
 
 
 def periodic_orbit(system: HybridSystem, params: dict, y0=None, options: SimOptions = SimOptions(),
-                   poincare: PoincareOptions = PoincareOptions()) -> Orbit:
-    """Periodic orbit of an autonomous ``system`` at ``params`` through its section."""
-    return PoincareSimulator(system, params, options, poincare).periodic_orbit(y0)
+                   poincare: PoincareOptions = PoincareOptions(), *,
+                   allow_family: bool = False) -> Orbit:
+    """Periodic orbit of an autonomous ``system`` at ``params`` through its section
+    (NotIsolatedError for one of a family, unless ``allow_family``)."""
+    return PoincareSimulator(system, params, options, poincare, allow_family).periodic_orbit(y0)
 
 
 __all__ = ["PoincareOptions", "PoincareSimulator", "periodic_orbit"]

@@ -440,16 +440,22 @@ def _shifted(fn, t0):
     return lambda t: fn(t + t0)
 
 
-def periodic_orbit(system: HybridSystem, params: dict, options: SimOptions = SimOptions()) -> Orbit:
-    """Periodic orbit of ``system`` at ``params`` by exact simulation; raises
-    :class:`~vdbvp.core.orbit.NotIsolatedError` where it is one of a family."""
+def periodic_orbit(system: HybridSystem, params: dict, options: SimOptions = SimOptions(), *,
+                   allow_family: bool = False) -> Orbit:
+    """Periodic orbit of ``system`` at ``params`` by exact simulation.
+
+    Where it is one of a family of period-one orbits (rest states of a stick,
+    an undamped slip whose free period divides the forcing period) it raises
+    :class:`~vdbvp.core.orbit.NotIsolatedError`; with ``allow_family`` it returns
+    the member the motion from rest reached, with ``info["isolated"] = False``."""
     if system.phase_index is None:                   # autonomous: the Poincaré map
         from .poincare import periodic_orbit as autonomous_orbit
-        return autonomous_orbit(system, params, options=options)
+        return autonomous_orbit(system, params, options=options, allow_family=allow_family)
     sim = Simulator(system, params, options)
     orbit = sim.periodic_orbit()
     orbit.info["isolation"] = isolation(sim, orbit)
-    if orbit.info["isolation"] < ISOLATION_TOL:
+    orbit.info["isolated"] = orbit.info["isolation"] >= ISOLATION_TOL
+    if not (orbit.info["isolated"] or allow_family):
         raise not_isolated(f"{system.name} at {sim.params}", orbit.info["isolation"])
     return orbit
 
