@@ -23,7 +23,7 @@ from vdbvp.core.phase import integral_phase
 from vdbvp.core.poincare import PoincareSimulator
 from vdbvp.core.simulate import Simulator, periodic_orbit
 from vdbvp.core.solvers import solve_square, square_nlpsol
-from vdbvp.errors import ModelError, SignatureError, SimulationError
+from vdbvp.errors import ModelError, SignatureError, SimulationError, SolverError
 from vdbvp.systems import SYSTEMS
 
 ZETA, MU_S, K1, K3 = 0.05, 0.4, 0.3, 0.1
@@ -183,6 +183,18 @@ def test_hopf_onset():
     x_eq = MU_S - K1 * (V_HOPF + 0.01) + K3 * (V_HOPF + 0.01) ** 3
     with pytest.raises(SimulationError, match="settles at the equilibrium"):
         PoincareSimulator(SYSTEM, params(V_HOPF + 0.01)).periodic_orbit([x_eq + 0.01, 0.0])
+
+
+@pytest.mark.filterwarnings("ignore::scipy.sparse.linalg.MatrixRankWarning")
+def test_an_equilibrium_is_no_orbit_of_the_bvp():
+    """The equilibrium (x*, 0) lies on the section v = 0 and solves the one-segment BVP
+    for any duration: the solve must refuse it, not return it as an orbit."""
+    V = 0.8
+    x_eq = MU_S - K1 * V + K3 * V ** 3
+    bvp = discretize(SignatureProblem(SYSTEM, ["neg_sec"]))
+    w0 = bvp.pack([(lambda tau: np.array([x_eq, 0.0]), 2 * math.pi)])
+    with pytest.raises(SolverError, match="equilibrium"):
+        bvp.solve(params(V), w0)
 
 
 def test_section_declarations_are_checked():

@@ -19,6 +19,7 @@ from scipy.integrate import solve_ivp
 from vdbvp.audit import belt_oracle as oracle
 from vdbvp.core.bvp import SignatureProblem, discretize, solve_accurate
 from vdbvp.core.conditions import View, grazing_sliding
+from vdbvp.core.floquet import floquet
 from vdbvp.core.orbit import NotIsolatedError
 from vdbvp.core.simulate import periodic_orbit
 from vdbvp.core.solvers import solve_square, square_nlpsol
@@ -164,6 +165,25 @@ def test_pure_slip_is_neutral_yet_found():
 def test_simulation_refuses_a_family(omega):
     with pytest.raises(NotIsolatedError, match="not isolated: a family of period-one orbits"):
         periodic_orbit(SYSTEM, params(omega, 1.2))
+
+
+@pytest.mark.parametrize("point", FAST)
+def test_floquet_multipliers_against_the_oracle(point):
+    """The pure slip's period map is a rotation by T = 2 pi/omega: multipliers
+    exp(+-2 pi i/omega); a stick orbit's are d tau_k/d tau (the oracle's exit-time
+    map) and 0; a crossing orbit's those of the oracle's period map (differences)."""
+    orbit = simulated(*point)
+    ref = matching(orbit, reference(*point))
+    fl = floquet(orbit)
+    assert fl.status.name == "OK", fl.message
+    got = np.sort_complex(np.asarray(fl.multipliers))
+    if ref.kind == "pure_slip":
+        want = np.exp(np.array([-1j, 1j]) * 2 * math.pi / point[0])
+    elif ref.kind == "stick":
+        want = np.array([0.0, ref.multiplier])
+    else:
+        want = ref.info["multipliers"]
+    np.testing.assert_allclose(got, np.sort_complex(np.asarray(want, complex)), rtol=0, atol=1e-6)
 
 
 # ------------------------------------------------------------- collocation

@@ -298,6 +298,12 @@ class DiscreteBVP:
                               f"{stats['ipopt_status']}, largest residual {stats['residual']:.3g})",
                               None, stats)
         stats["isolation"] = self.isolation(w, p)
+        if np.isnan(stats["isolation"]):
+            raise SolverError(f"signature {{{', '.join(self.problem.signature)}}} at "
+                              f"{self.param_dict(p)}: the linearised BVP is singular at the "
+                              "solution (an event reached tangentially, or an equilibrium "
+                              "taken for an orbit): no isolated orbit; change the parameters "
+                              "or start from another guess", None, stats)
         if stats["isolation"] < ISOLATION_TOL:      # a member of a family: no one answer
             raise not_isolated(f"signature {{{', '.join(self.problem.signature)}}} at "
                                f"{self.param_dict(p)}", stats["isolation"])
@@ -308,7 +314,7 @@ class DiscreteBVP:
         (y(0) of the first piece -> its image through the closing link): the Schur
         complement of the BVP Jacobian on the closing link. ~0 where the orbit is one
         of a family (J is singular); nan where the rest of J is singular too (an event
-        reached tangentially), which says nothing about isolation."""
+        reached tangentially, or an equilibrium, whose duration is arbitrary)."""
         J = self.J(w, p).sparse().tocsr()
         n = len(self.system.states)
         c = np.arange(self.offsets[0], self.offsets[0] + n)
