@@ -1,14 +1,14 @@
 """The (omega, V) plane of friction_belt at F = 0.3, explored with the closed-form
 oracle (vdbvp/audit/belt_oracle.py); draws docs/friction-belt-map.png.
 
-    python docs/make_friction_belt_map.py --compute   # ~1 h on one core: writes the JSON
+    python docs/make_friction_belt_map.py --compute   # ~30 min on one core: writes the JSON
     python docs/make_friction_belt_map.py             # draws the figure from the JSON
 
 (a) What the motion from rest at t = 0 settles on within 400 forcing periods,
-    on a 66 x 75 grid: a period-one orbit of a given type, a period-m cycle, a
+    on a 53 x 60 grid: a period-one orbit of a given type, a period-m cycle, a
     neutral pure slip (quasi-periodic; at rational omega = p/q it repeats
     after q periods, which is still a family, not an orbit), or nothing.
-(b) The isolated period-one orbits the oracle finds on a 27 x 25 grid (the
+(b) The isolated period-one orbits the oracle finds on a 14 x 13 grid (the
     pure slip in closed form, stick orbits as roots of the exit-time map,
     crossing orbits by Newton), marked by the type of the stable one, or as
     unstable only / none.
@@ -59,13 +59,18 @@ def orbit_label(omega, V):
 
 
 def compute():
-    oms = np.round(np.linspace(0.3, 0.95, 66) + 0.0013, 6)     # off the rationals p/q
-    Vs = np.round(np.linspace(0.02, 1.5, 75), 6)
-    settle = [[settle_label(float(w), float(V)) for w in oms] for V in Vs]
-    print("settle done", flush=True)
-    oms2 = np.round(np.linspace(0.3, 0.95, 27) + 0.0013, 6)
-    Vs2 = np.round(np.linspace(0.03, 1.47, 25), 6)
-    orbits = [[orbit_label(float(w), float(V)) for w in oms2] for V in Vs2]
+    oms = np.round(np.linspace(0.3, 0.95, 53) + 0.0013, 6)     # off the rationals p/q
+    Vs = np.round(np.linspace(0.02, 1.5, 60), 6)
+    settle = []
+    for V in Vs:
+        settle.append([settle_label(float(w), float(V)) for w in oms])
+        print(f"settle V = {V:.3f}", flush=True)
+    oms2 = np.round(np.linspace(0.3, 0.95, 14) + 0.0013, 6)
+    Vs2 = np.round(np.linspace(0.03, 1.47, 13), 6)
+    orbits = []
+    for V in Vs2:
+        orbits.append([orbit_label(float(w), float(V)) for w in oms2])
+        print(f"orbits V = {V:.3f}", flush=True)
     DATA.write_text(json.dumps({"F": F, "omega": oms.tolist(), "V": Vs.tolist(), "settle": settle,
                                 "omega2": oms2.tolist(), "V2": Vs2.tolist(), "orbits": orbits}))
 

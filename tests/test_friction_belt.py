@@ -161,6 +161,15 @@ def test_pure_slip_is_neutral_yet_found():
                                rtol=0, atol=TOL_SIM)
 
 
+def test_outputs_of_the_pure_slip():
+    """amplitude = max |x| = F + K (at t = 0); friction power F <|v - V|> = F V (<v> = 0)."""
+    omega, V = 0.3571, 1.2
+    K = 1 / (1 - omega ** 2)
+    for orbit in (simulated(omega, V), solved(simulated(omega, V))):
+        assert orbit.output("amplitude") == pytest.approx(F + K, abs=1e-9)
+        assert orbit.output("friction_power") == pytest.approx(F * V, abs=1e-9)
+
+
 @pytest.mark.parametrize("omega", [0.5, 1 / 3])
 def test_simulation_refuses_a_family(omega):
     with pytest.raises(NotIsolatedError, match="not isolated: a family of period-one orbits"):

@@ -75,8 +75,9 @@ def make_friction_belt() -> HybridSystem:
             ("neg_wrap", "slip_neg", "h_wrap", "g_wrap")]:
         s.triplet(name, mode, event, reset)
 
-    s.quadrature("P_friction", F * fabs(v - V))           # power dissipated at the contact
-    s.quadrature("P_forcing", cos(omega * t) * v)         # power of the forcing
+    s.output("amplitude", fabs(x), "max", "largest |x| over the period")
+    s.output("friction_power", F * fabs(v - V), "mean",
+             "mean power dissipated by sliding on the belt (0 in stick)")
 
     for name in ORBIT_TYPES:
         s.orbit_type(name, [LETTER[c] for c in name])
