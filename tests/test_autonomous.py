@@ -203,6 +203,8 @@ def test_section_declarations_are_checked():
         belt.set_section("h", "g_id", -1)
     with pytest.raises(ModelError, match="Poincaré section"):
         SYSTEM.transition("slip_neg", "h_sec", -1, "g_id", "slip_neg")
+    with pytest.raises(ModelError, match="must be the identity"):
+        SYSTEMS["stick_slip_belt"]().set_section("h_sec", "g_belt", -1)
     plain = HybridSystem("plain")
     x = plain.state("x")
     plain.mode("m", [-x])

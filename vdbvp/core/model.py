@@ -349,6 +349,12 @@ class HybridSystem:
                 raise ModelError(f"{self.name}: set_section uses unknown {kind} {key!r}")
         if direction not in (-1, 1):
             raise ModelError(f"{self.name}: section direction must be +1 or -1")
+        g = ca.Function("g", [self.y, self.p], [self.resets[reset] - self.y])
+        rng = np.random.default_rng(2)
+        if any(np.max(np.abs(np.asarray(g(rng.uniform(-1, 1, self.y.numel()),
+                                          rng.uniform(0.1, 0.9, self.p.numel()))))) > 1e-14
+               for _ in range(3)):
+            raise ModelError(f"{self.name}: the section reset {reset!r} must be the identity")
         if any(e == event for (_, e) in self.transitions):
             raise ModelError(f"{self.name}: the section event {event!r} also ends a mode; "
                              "give the section an event of its own")
