@@ -107,11 +107,11 @@ def draw():
     h = [plt.Line2D([], [], marker="o", ls="", color=marks[t]) for t in types if t != "-"]
     h += [plt.Line2D([], [], marker="o", ls="", mfc="none", mec="k"),
           plt.Line2D([], [], marker="x", ls="", color="r"),
-          plt.Line2D([], [], marker="s", ls="", mfc="none", mec="m")]
+          plt.Line2D([], [], color="k"), plt.Line2D([], [], color="m", ls="--")]
     axes[1].legend(h, [f"stable {t}" for t in types if t != "-"] +
-                   ["unstable only", "no period-one orbit", "family (omega = 1/n)"],
-                   fontsize=7, loc="upper right", framealpha=0.9)
-    axes[1].set_title("(b) isolated period-one orbits (oracle)")
+                   ["unstable only", "no period-one orbit", "V = omega/(1-omega^2): N grazes",
+                    "omega = 1/n: a family"], fontsize=7, loc="upper right", framealpha=0.9)
+    axes[1].set_title("(b) isolated period-one orbits the oracle finds (N: neutral)")
     w = np.linspace(0.3, 0.95, 400)
     for ax in axes:
         ax.plot(w, w / (1 - w * w), "k-", lw=1.2, label="grazing of the pure slip")

@@ -28,7 +28,7 @@ from casadi import cos, fabs, pi
 from ..core.model import HybridSystem, Interval, Periodic
 
 POSITIVE = Interval(0, math.inf, open_lo=True)
-ORBIT_TYPES = ["N", "NP", "SN", "SNP", "SPN", "SNSN", "SNSP", "SNPSP", "SNSNSP"]
+ORBIT_TYPES = ["N", "NP", "SN", "SNP", "SPN", "SPNP", "SNSN", "SNSP", "SNPSP", "SNSNSP"]
 LETTER = {"S": "stick", "N": "slip_neg", "P": "slip_pos"}
 
 
