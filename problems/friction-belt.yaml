@@ -6,7 +6,7 @@
 # above V = omega/(1 - omega^2), neutrally stable; at omega = 1/2 and 1/3 above that
 # curve the period-one orbits form a family (not isolated: the grid avoids both lines);
 # regions where the motion settles on period-2 cycles (no attracting period-one orbit).
-# Needs a runner that takes `system:` by name (issue 11, item 1).
+# A 6x6-grid version (no verify, max_steps 150) runs in 17 min: docs/friction-belt.md.
 problem: friction-belt
 title: "friction_belt: sliding bifurcations in (omega, V), F = 0.3"
 system: friction_belt
@@ -19,5 +19,9 @@ atlas: {h0: 0.005, h_max: 0.02, max_steps: 800}
 discover:
   grid: [13, 15]                  # omega steps of 0.0542: neither 1/2 nor 1/3 on the grid
   verify: [27, 31]
-  names:                          # a point on each curve
+  names:                          # a point on each curve (from a 6x6-grid run of this file)
     gs_pure_slip: [0.45, 0.564263]   # N | SN: the pure slip grazes v = V, V = omega/(1 - omega^2)
+    ss_SN_SNP: [0.483417, 0.388186]  # SN | SNP
+    cs_SNP_NP: [0.638718, 0.486457]  # SNP | NP
+    cs_SNSP_SPN: [0.445077, 0.133061]
+    ss_SPN_SNP: [0.496817, 0.121157]
