@@ -129,6 +129,7 @@ def test_one_bvp_solved_at_two_omegas(systems):
                                                           abs=TOL)
 
 
+@pytest.mark.slow
 def test_omega_as_a_free_unknown(systems):
     """Solve for omega such that the mean friction power is that of omega* = 0.7,
     starting from the orbit at omega = 0.75: omega is an unknown of the BVP."""
