@@ -293,7 +293,7 @@ def _node_table(bvp: DiscreteBVP, W: np.ndarray, i: int):
     times, states = [], []
     for w in W:
         dur = bvp.durations(w)
-        t0 = float(w[bvp.offsets[0] + bvp.k_phase]) + float(np.sum(dur[:i]))
+        t0 = bvp.start_time(w) + float(np.sum(dur[:i]))
         ws, T = bvp.segment_unknowns(w, i)
         tau, ys = m.node_values(np.asarray(ws))
         times.append(t0 + tau * float(T))

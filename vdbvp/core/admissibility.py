@@ -306,7 +306,7 @@ class NodeMargins:
         v = np.asarray(self.fn(w, p)).ravel()
         bvp = self.bvp
         dur = bvp.durations(w)
-        start = float(w[bvp.offsets[0] + bvp.k_phase]) + np.concatenate([[0.0], np.cumsum(dur)[:-1]])
+        start = bvp.start_time(w) + np.concatenate([[0.0], np.cumsum(dur)[:-1]])
         out = {}
         for rec in self.layout:
             k, trip, idx = rec["k"], rec["trip"], rec["pieces"]

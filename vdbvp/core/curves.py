@@ -132,7 +132,7 @@ def continue_curve(system: HybridSystem, spec: CurveSpec, numerics: Numerics = N
     """Locate the bifurcation from ``spec.start`` and continue its curve both ways."""
     t0 = time.perf_counter()
     orbit = periodic_orbit(system, spec.start)
-    problem = SignatureProblem(system, orbit.cyclic_signature or orbit.signature)
+    problem = SignatureProblem.for_orbit(orbit)
     one, sol, located = _walk(system, problem, orbit, spec, numerics, progress)
     kind, cond, split = _condition(one, located, spec)
     opts = numerics.atlas if not spec.max_steps else replace(numerics.atlas,
@@ -297,7 +297,7 @@ def switch_at_vanishing(curve: Curve, numerics: Numerics = Numerics(), progress=
         return []
     out, br = [], curve.branch
     for at in (0, len(br.points) - 1):
-        if br.kind_at(at) is not PointKind.SV:
+        if PointKind.SV not in br.kinds_at(at):
             continue                      # that end is a box face, a C2, ...: no switch
         sol = two.solution(br.points[at].u)
         d = int(np.argmin(sol.durations))

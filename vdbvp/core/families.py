@@ -166,7 +166,7 @@ def continue_family(system: HybridSystem, start: dict, parameter: str, box, dire
     run = _Run(system, parameter, box, numerics, progress, max_pieces, offset, switch_tol,
                drop_tol)
     sim = Simulator(system, params).periodic_orbit()
-    problem = SignatureProblem(system, sim.cyclic_signature or sim.signature)
+    problem = SignatureProblem.for_orbit(sim)
     first = run.new_piece(problem, params)
     w0 = first.continuation.bvp.solve(params, sim).w
     run.watch(first, w0, params)           # once: the first piece runs both ways
@@ -247,7 +247,7 @@ class _Run:
         sign = _travel(piece.branch, sp.index, cont.manifold.coords[self.par])
         sol = cont.solution(pt.u)
         sim, gap = self._simulate_past(sol, where, sign)
-        sig = sim.cyclic_signature or sim.signature
+        sig = sim.bvp_signature
         if _same_cycle(sig, piece.signature):
             raise FamilyError(f"the orbit simulated past the point keeps the signature {sig}, "
                               "which the continuation found inadmissible there")

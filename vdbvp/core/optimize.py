@@ -428,7 +428,7 @@ class SignatureNLP:
         """Time on the orbit (modulo the period) of every margin row at x."""
         bvp = self.bvp
         T = bvp.durations(x[: self.nw])
-        starts = float(x[bvp.offsets[0] + bvp.k_phase]) + np.concatenate([[0.0],
+        starts = bvp.start_time(x) + np.concatenate([[0.0],
                                                                           np.cumsum(T)[:-1]])
         return np.array([(starts[r.piece] + r.tau * T[r.piece]) % bvp.period for r in self.rows])
 

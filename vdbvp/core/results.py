@@ -143,6 +143,10 @@ class Branch:
         found.sort(key=lambda sp: (not sp.terminal, LABEL_ORDER.index(sp.kind)))
         return found[0].kind if found else None
 
+    def kinds_at(self, index: int) -> set:
+        """Every kind of special point at row ``index``."""
+        return {sp.kind for sp in self.special_points if sp.index == index}
+
     def labels(self) -> list:
         """One label per point ('' where none): what the CSV shows."""
         return [(k.label if (k := self.kind_at(i)) else "") for i in range(len(self.points))]
