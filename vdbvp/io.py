@@ -144,6 +144,7 @@ class BranchData:
 
     name: str
     system_ref: str
+    system_dir: str            # the run file's folder (import paths resolve there)
     parameters: list
     state_names: list
     output_names: list
@@ -206,7 +207,8 @@ def read_branch(path, name: str) -> BranchData:
                     for i, k, st, r, n in zip(sp["index"][()], _strings(sp["kind"][()]),
                                               _strings(sp["status"][()]), sp["residual"][()],
                                               _strings(sp["note"][()]))]
-        return BranchData(name, str(f.attrs["system"]), _strings(f.attrs["parameters"]),
+        return BranchData(name, str(f.attrs["system"]), str(f.attrs.get("system_dir", "")),
+                          _strings(f.attrs["parameters"]),
                           _strings(f.attrs["states"]), _strings(f.attrs["outputs"]),
                           g["params"][()], g["outputs"][()], _strings(g["labels"][()]),
                           _strings(g.attrs["signature"]),

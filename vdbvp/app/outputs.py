@@ -178,11 +178,12 @@ def family_record(family, csv_name: str, rows: list, labels: list) -> dict:
             "floquet": _floquet_cost([p.stability for p in family.pieces])}
 
 
-def append_family_h5(path, family, system, system_ref: str, rows: list) -> None:
+def append_family_h5(path, family, system, system_ref: str, rows: list,
+                     system_dir: str = "") -> None:
     """A family's group: attributes and one subgroup per piece (``piece0``, ...), each
     laid out as a curve's group (so ``read_branch(path, "<family>/piece0")`` reads it)."""
     starts = piece_starts(family)
-    with _h5_group(path, family.name, system, system_ref) as (g, str_t):
+    with _h5_group(path, family.name, system, system_ref, system_dir) as (g, str_t):
         g.attrs.update(kind="family", parameter=family.parameter, box=list(family.box),
                        direction=str(family.direction), pieces=len(family.pieces))
         for k, piece in enumerate(family.pieces):
@@ -209,17 +210,20 @@ LAYOUT = ("w[i] holds the BVP unknowns of point i: for each piece (segment; a sp
           "segments/<piece>/times; parameters are in params (columns in its 'columns' attribute).")
 
 
-def append_h5(path, curve, system, system_ref: str, rows: list | None = None) -> None:
+def append_h5(path, curve, system, system_ref: str, rows: list | None = None,
+              system_dir: str = "") -> None:
     """Add (or replace) a curve's group in the run's HDF5 file, atomically: the new
     file is a copy of the old one plus the group, renamed into place. ``rows``: the
     curve's CSV rows when already made (they carry the multipliers' results)."""
-    with _h5_group(path, curve.name, system, system_ref) as (g, str_t):
+    with _h5_group(path, curve.name, system, system_ref, system_dir) as (g, str_t):
         _write_curve(g, curve, str_t, rows)
 
 
 @contextlib.contextmanager
-def _h5_group(path, name: str, system, system_ref: str):
-    """A fresh group ``name`` in a copy of the run's HDF5 file, renamed into place."""
+def _h5_group(path, name: str, system, system_ref: str, system_dir: str = ""):
+    """A fresh group ``name`` in a copy of the run's HDF5 file, renamed into place.
+    ``system_dir``: the run file's folder, where a model module named by an import path
+    lives, so that a restart needs no registry."""
     import shutil
 
     import h5py
@@ -228,7 +232,8 @@ def _h5_group(path, name: str, system, system_ref: str):
         if path.exists():
             shutil.copyfile(path, tmp)
         with h5py.File(tmp, "a") as f:
-            f.attrs.update(format=FORMAT, system=system_ref, system_name=system.name,
+            f.attrs.update(format=FORMAT, system=system_ref, system_dir=system_dir,
+                           system_name=system.name,
                            parameters=system.parameter_names, states=system.state_names,
                            outputs=list(system.outputs))
             if name in f:
@@ -313,7 +318,7 @@ def load_solution(h5_path, branch: str, step: int, system=None,
     data = read_branch(h5_path, branch)
     if system is None:
         from ..systems import resolve
-        system = resolve(data.system_ref)
+        system = resolve(data.system_ref, base_dir=data.system_dir or None)
     if not 0 <= step < len(data.w):
         raise VdbvpError(f"{h5_path}: branch {branch} has steps 0..{len(data.w) - 1}, not {step}")
     meshes = [SegmentMesh(len(system.states), mesh, data.ncol) for mesh in data.meshes]

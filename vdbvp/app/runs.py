@@ -239,7 +239,8 @@ class _Recorder:
         rec = branch_record(curve, f"{curve.name}.csv", rows, labels)
         at = getattr(curve, "label_at", None)
         rec["label_at"] = {"x": at[0], "y": at[1]} if at else None
-        append_h5(self.h5, curve, self.cfg.system, self.cfg.system_ref, rows)
+        append_h5(self.h5, curve, self.cfg.system, self.cfg.system_ref, rows,
+                  str(Path(self.cfg.file).resolve().parent))
         self.record["branches"].append(rec)
         self.write()
 
@@ -327,7 +328,8 @@ def _run_families(cfg: RunConfig, folder: OutputFolder, quiet: bool) -> dict:
             labels = family_labels(fam, rows, lab)
             lab += len(labels)
             folder.write_text(spec.name, ".csv", csv_text(rows))
-            append_family_h5(h5, fam, cfg.system, cfg.system_ref, rows)
+            append_family_h5(h5, fam, cfg.system, cfg.system_ref, rows,
+                             str(Path(cfg.file).resolve().parent))
             record["families"].append(family_record(fam, f"{spec.name}.csv", rows, labels))
             _status(folder, record, "running", wall_time=time.perf_counter() - t0)
         bar.close()

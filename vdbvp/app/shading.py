@@ -250,20 +250,31 @@ def _fill_component(image, mask, group: list, index: dict, box: Box) -> None:
         image[mask] = index[group[0].kind]
         return
     # A missing curve: split the component between its points by geodesic nearness
-    # (growing inside the component, so no type reaches around a curve's end).
-    lab = np.zeros(image.shape, dtype=int)
+    # (growing inside the component, so no type reaches around a curve's end), on a
+    # raster four times coarser (the growth takes one pass per pixel of distance)
+    f = 4
+    coarse = mask[::f, ::f]
+    lab = np.zeros(coarse.shape, dtype=int)
     for s in group:
-        lab[_pixel(box, image.shape, s.x, s.y)] = index[s.kind] + 1
+        j, i = _pixel(box, image.shape, s.x, s.y)
+        lab[j // f, i // f] = index[s.kind] + 1
+    lab[~coarse] = 0
     cross = ndimage.generate_binary_structure(2, 1)
     wrap = "wrap" if box.periodic_x else "constant"
     while True:
         pad = np.pad(np.pad(lab, ((1, 1), (0, 0))), ((0, 0), (1, 1)), mode=wrap)
         grown = ndimage.grey_dilation(pad, footprint=cross)[1:-1, 1:-1]
-        new = mask & (lab == 0) & (grown > 0)
+        new = coarse & (lab == 0) & (grown > 0)
         if not new.any():
             break
         lab[new] = grown[new]
-    image[mask] = lab[mask] - 1
+    fine = np.repeat(np.repeat(lab, f, axis=0), f, axis=1)[: mask.shape[0], : mask.shape[1]]
+    fine = np.where(mask, fine, 0)
+    gaps = mask & (fine == 0)                  # fine pixels whose coarse cell was not inside
+    if gaps.any() and (fine > 0).any():
+        _, (jj, ii) = ndimage.distance_transform_edt(fine == 0, return_indices=True)
+        fine[gaps] = fine[jj[gaps], ii[gaps]]
+    image[mask] = fine[mask] - 1
 
 
 def _fill_walls(image, walls) -> None:
