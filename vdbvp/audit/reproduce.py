@@ -1,4 +1,4 @@
-"""``vdbvp reproduce``: every run file in problems/, then the table of the paper's claims.
+"""``vdbvp reproduce``: the paper's run files in problems/, then the table of its claims.
 
 Each row (a ``Claim``, see claims.py): the claim, the paper's value, ours (from the
 run outputs), an independent check (the closed-form oracle vds_oracle.py, which
@@ -30,8 +30,16 @@ def _one(args):
     return str(path), time.perf_counter() - t
 
 
+# the paper's figures: the run files the claims read (the other files in problems/ are
+# the toolkit's own examples, run by the tests)
+PAPER_RUNS = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10")
+
+
 def run_all(problems: Path, out: Path, workers: int) -> dict:
-    files = sorted(problems.glob("*.yaml"))
+    files = [problems / f"{name}.yaml" for name in PAPER_RUNS]
+    missing = [f.name for f in files if not f.exists()]
+    if missing:
+        raise VdbvpError(f"{problems}: the paper's run files {', '.join(missing)} are missing")
     jobs = [(f, out / f.stem) for f in files]
     # the slow multi-panel files first, so that two workers finish together
     jobs.sort(key=lambda j: -len(j[0].read_text()))
