@@ -27,12 +27,14 @@ cheap enough for every continuation step.
 from __future__ import annotations
 
 import enum
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 from scipy.optimize import minimize_scalar
 
+from .compiled import FastFunction
 from .orbit import Orbit
 from .results import PointKind
 
@@ -53,6 +55,17 @@ class MarginKey:
     segment: int
     kind: MarginKind
     label: str = ""
+
+    def __hash__(self) -> int:
+        # cached: a monitor looks its key up at every continuation step
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = hash((self.segment, self.kind, self.label))
+            object.__setattr__(self, "_hash", h)
+        return h
+
+    def __reduce__(self):
+        return MarginKey, (self.segment, self.kind, self.label)    # no cached hash
 
     def __str__(self) -> str:
         what = self.kind.value + (f" {self.label}" if self.label else "")
@@ -142,13 +155,16 @@ def guard_margin(lowest: list, target: str) -> float:
     return -np.inf
 
 
-def _local_minima(c: np.ndarray, exclude=()) -> list:
-    """Indices of interior local minima of the node values ``c``."""
-    idx = np.nonzero((c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:]))[0] + 1
-    return [int(q) for q in idx if q not in exclude]
+def _local_minima(c: np.ndarray, allowed: np.ndarray | None = None) -> np.ndarray:
+    """Indices of interior local minima of the node values ``c`` (where ``allowed``)."""
+    m = np.zeros(len(c), bool)
+    m[1:-1] = (c[1:-1] <= c[:-2]) & (c[1:-1] <= c[2:])
+    if allowed is not None:
+        m &= allowed
+    return np.nonzero(m)[0]
 
 
-def _inside(k, name, labels, ts, vals, refine, ends=(), exclude=(), active_tol=0.0) -> list:
+def _inside(k, name, labels, ts, vals, refine, ends=(), active_tol=0.0) -> list:
     """INSIDE margins of segment ``k`` (triplet ``name``) from node values (nodes x labels).
 
     ``refine(j, q)`` improves the minimum of label j near node q; ``ends``
@@ -159,7 +175,7 @@ def _inside(k, name, labels, ts, vals, refine, ends=(), exclude=(), active_tol=0
     for j, label in enumerate(labels):
         c = vals[:, j]
         cands = [(float(c[q]), float(ts[q])) for q in ends if abs(c[q]) > active_tol]
-        cands += [refine(j, q) for q in _local_minima(c, exclude)]
+        cands += [refine(j, q) for q in _local_minima(c)]
         if cands:
             v, t = min(cands)
             out.append(Margin(MarginKey(k, MarginKind.INSIDE, label), name, float(v), t))
@@ -230,14 +246,21 @@ class NodeMargins:
     local minimum is refined by the parabola through its node and neighbours.
     Segments are numbered as in the signature (the two parts of a split
     segment are one segment).
+
+    Every margin the signature can have has a fixed place in a flat vector
+    (``keys``, ``index``): :meth:`values` is one evaluation on fixed buffers
+    and a few array operations, and a monitor is an array lookup. Calling the
+    object gives the same margins as a read-only mapping {MarginKey: Margin}
+    (an inside condition with no interior minimum has no margin).
     """
 
     def __init__(self, bvp):
         self.bvp, self.sysm = bvp, bvp.system
         self._outs, self._pos = [], 0
         self.layout = [self._segment(k, idx) for k, idx in sorted(_pieces_of(bvp.problem).items())]
-        self.fn = ca.Function("margins", [bvp.w_sym, bvp.p_sym], [ca.vertcat(*self._outs)])
+        self.fn = ca.Function("margins", [bvp.w_sym, bvp.p_sym], [self._flatten()])
         del self._outs
+        self._fast = FastFunction(self.fn)
 
     def _put(self, expr) -> int:
         expr = ca.SX(expr)
@@ -301,41 +324,129 @@ class NodeMargins:
         nxt = prob.triplets[k % len(prob.triplets)]
         return o_rate, guards, nxt.mode
 
-    def __call__(self, w, p) -> dict:
-        """{MarginKey: Margin} at unknowns ``w`` and parameters ``p``."""
-        v = np.asarray(self.fn(w, p)).ravel()
+    # ---- the flat layout
+    def _flatten(self):
+        """Keys in the order the mapping lists them, and one output vector holding, in
+        key order, the margins and their times, the smallest guard of each rule, and
+        each inside condition's node values, times and interior-minimum flags."""
+        raw, w = ca.vertcat(*self._outs), self.bvp.w_sym
         bvp = self.bvp
-        dur = bvp.durations(w)
-        start = bvp.start_time(w) + np.concatenate([[0.0], np.cumsum(dur)[:-1]])
-        out = {}
+        dur = [w[o + m.nvar] for o, m in zip(bvp.offsets, bvp.meshes)]
+        # bvp.start_time on expressions: the phase state, or 0 for an autonomous system
+        t0 = 0.0 if bvp.k_phase is None else w[bvp.offsets[0] + bvp.k_phase]
+        start, cum = [], 0
+        for d in dur:                              # the orbit's own time at each piece
+            start.append(t0 + cum)
+            cum = cum + d
+        self.keys, self._trips, vals, times = [], [], [], []
+        gmins, series, self._guards, inside = [], [], [], []
         for rec in self.layout:
             k, trip, idx = rec["k"], rec["trip"], rec["pieces"]
-            found = [Margin(MarginKey(k, MarginKind.DURATION), trip.name, float(v[rec["T"]]),
-                            start[idx[0]])]
+
+            def add(key, value=0, time=0):
+                self.keys.append(key)
+                self._trips.append(trip.name)
+                vals.append(value)
+                times.append(time)
+                return len(self.keys) - 1
+            add(MarginKey(k, MarginKind.DURATION), raw[rec["T"]], start[idx[0]])
             if "cut" in rec:
-                found += [Margin(MarginKey(k, MarginKind.CUT, part), trip.name,
-                                 float(v[rec["cut"] + j]), start[idx[j]])
-                          for j, part in enumerate("ab")]
+                for j, part in enumerate("ab"):
+                    add(MarginKey(k, MarginKind.CUT, part), raw[rec["cut"] + j], start[idx[j]])
             if "inside" in rec:
-                found += self._inside_margins(rec, v, start, dur)
+                o, ncols, labels, pi, ta, keep, cuts = rec["inside"]
+                nodes = np.nonzero(keep)[0]
+                for j, label in enumerate(labels):
+                    inside.append(add(MarginKey(k, MarginKind.INSIDE, label)))
+                    c = [raw[o + q * len(labels) + j] for q in nodes]
+                    ts = [start[pi[q]] + ta[q] * dur[pi[q]] for q in nodes]
+                    series.append((c, ts, cuts))
             if "boundary" in rec:
                 o_rate, guards, target = rec["boundary"]
-                lowest = [(mode, v[o: o + ng].min() if o is not None else np.inf)
-                          for mode, o, ng in guards]
-                t1 = start[idx[-1]] + dur[idx[-1]]
-                found += _boundary(k, trip.name, trip.mode, trip.event, v[o_rate], lowest,
-                                   target, t1)
-            out.update((m.key, m) for m in found)
-        return out
+                t_end = start[idx[-1]] + dur[idx[-1]]
+                add(MarginKey(k, MarginKind.TRANSVERSAL, trip.event), raw[o_rate], t_end)
+                rules = []
+                for mode, og, ng in guards:
+                    rules.append((mode, len(gmins) if og is not None else None))
+                    if og is not None:
+                        gmins.append(ca.mmin(raw[og: og + ng]))
+                self._guards.append((add(MarginKey(k, MarginKind.GUARD,
+                                                   f"{trip.mode} -> {target}"), 0, t_end),
+                                     rules, target))
+        self.index = {key: i for i, key in enumerate(self.keys)}
+        self._inside_keys = np.array(inside, int)
+        self._present = np.ones(len(self.keys), bool)     # inside ones: where found
+        self._present[self._inside_keys] = False
+        return self._pack(vals, times, gmins, series)
 
-    def _inside_margins(self, rec, v, start, dur) -> list:
-        o, ncols, labels, pi, ta, keep, cuts = rec["inside"]
-        vals = v[o: o + ncols * len(labels)].reshape(ncols, len(labels))[keep]
-        ts = (start[pi] + ta * dur[pi])[keep]
+    def _pack(self, vals, times, gmins, series):
+        """The output vector; offsets of its parts and of each inside series kept."""
+        K, cs, ts, flags, self._series = len(vals), [], [], [], []
+        for n, (c, t, cuts) in enumerate(series):
+            self._series.append((len(cs), len(c)))
+            for q in range(len(c)):
+                interior = 0 < q < len(c) - 1 and q not in cuts
+                flags.append((c[q] <= c[q - 1]) * (c[q] <= c[q + 1]) if interior else 0)
+            cs += c
+            ts += t
+        self._off = {"g": 2 * K, "c": 2 * K + len(gmins)}
+        self._off["t"] = self._off["c"] + len(cs)
+        self._off["f"] = self._off["t"] + len(ts)
+        self._s_id = np.concatenate([np.full(m, n) for n, (_, m) in enumerate(self._series)]) \
+            if series else np.zeros(0, int)
+        return ca.vertcat(*[ca.SX(x) for x in vals + times + gmins + cs + ts + flags])
 
-        def refine(j, q):
-            return _parabola_min(ts[q - 1: q + 2], vals[q - 1: q + 2, j])
-        return _inside(rec["k"], rec["trip"].name, labels, ts, vals, refine, exclude=cuts)
+    def values(self, w, p) -> tuple:
+        """(values, times, present) in the order of ``keys``; absent margins are NaN."""
+        out = self._fast(w, p)[0].copy()
+        K, off = len(self.keys), self._off
+        vals, times, present = out[:K], out[K: 2 * K], self._present.copy()
+        g = out[off["g"]: off["c"]]
+        for i, rules, target in self._guards:
+            vals[i] = guard_margin([(mode, g[j] if j is not None else np.inf)
+                                    for mode, j in rules], target)
+        if len(self._inside_keys):
+            vals[self._inside_keys] = np.nan
+            for j in np.flatnonzero(out[off["f"]: off["f"] + len(self._s_id)]).tolist():
+                self._refine(out, j, vals, times, present)
+        return vals, times, present
+
+    def _refine(self, out, j, vals, times, present) -> None:
+        """Node j is an interior minimum of its series: the parabola's minimum there is
+        a candidate; the smallest (value, time) of a series is its margin."""
+        c, t = out[self._off["c"] + j - 1:], out[self._off["t"] + j - 1:]
+        val, tm = _parabola_min(t[:3], c[:3])
+        key = self._inside_keys[self._s_id[j]]
+        if not present[key] or (val, tm) < (vals[key], times[key]):
+            present[key], vals[key], times[key] = True, val, tm
+
+    def __call__(self, w, p) -> "MarginMap":
+        """{MarginKey: Margin} at unknowns ``w`` and parameters ``p``."""
+        return MarginMap(self, *self.values(w, p))
+
+
+class MarginMap(Mapping):
+    """Read-only {MarginKey: Margin} over one flat evaluation; Margins built on demand."""
+
+    def __init__(self, nm: NodeMargins, vals, times, present):
+        self._nm, self._vals, self._times, self._present = nm, vals, times, present
+
+    def __getitem__(self, key: MarginKey) -> Margin:
+        i = self._nm.index[key]
+        if not self._present[i]:
+            raise KeyError(key)
+        return Margin(key, self._nm._trips[i], float(self._vals[i]), float(self._times[i]))
+
+    def value(self, key: MarginKey) -> float:
+        """The margin's value; NaN when it is absent."""
+        i = self._nm.index.get(key)
+        return float(self._vals[i]) if i is not None and self._present[i] else float("nan")
+
+    def __iter__(self):
+        return (self._nm.keys[i] for i in np.nonzero(self._present)[0])
+
+    def __len__(self) -> int:
+        return int(self._present.sum())
 
 
 def _pieces_of(problem) -> dict:

@@ -101,9 +101,9 @@ class Atlas:
                  corrector_: "Corrector | str | None" = None,
                  locator: EventLocator | None = None):
         self.m, self.opt = manifold, options
-        self.system = ArclengthSystem(manifold)
-        self.N = self.system.N
         self.corrector = corrector(corrector_)
+        self.system = ArclengthSystem(manifold, self.corrector.native)
+        self.N = self.system.N
         self.locator = locator or IllinoisLocator()
 
     # ---- pieces
@@ -233,23 +233,40 @@ class Atlas:
         """Back at the start (periodic coordinates taken modulo their period)?"""
         if n < 8 or not self.m.periodic:
             return False
-        du = p.u - start.u
+        w, tol = self.system.weights, 0.5 * p.h
+        wrapped = []
         for name, per in self.m.periodic.items():
             i = self.m.coords[name]
-            du[i] = (du[i] + per / 2) % per - per / 2
-        return self.system.norm(du) < 0.5 * p.h
+            d = (p.u[i] - start.u[i] + per / 2) % per - per / 2
+            if w[i] * d * d >= tol * tol:      # one coordinate is enough to be far
+                return False
+            wrapped.append((i, d))
+        du = p.u - start.u
+        for i, d in wrapped:
+            du[i] = d
+        return self.system.norm(du) < tol
 
 
 class _Watch:
-    """Monitor values and tangent signs at the last point, to find sign changes."""
+    """Monitor values and tangent signs at the last point, to find sign changes.
+
+    Each monitor is evaluated once per point: the values found for a new point
+    become the last point's when the atlas accepts it.
+    """
 
     def __init__(self, m: Manifold, start: Point):
         self.m = m
+        self.coords = list(m.coords.items())
+        self._pending = None
         self.advance(start)
 
+    def _values(self, u) -> list:
+        return [float(mo.fn(u) - mo.value) for mo in self.m.monitors]
+
     def advance(self, p: Point) -> None:
-        self.values = {mo.name: mo.fn(p.u) - mo.value for mo in self.m.monitors}
-        self.signs = {k: p.t[i] for k, i in self.m.coords.items()}
+        pending, self._pending = self._pending, None
+        self.values = pending[1] if pending and pending[0] is p.u else self._values(p.u)
+        self.signs = [p.t[i] for _, i in self.coords]
 
     def crossings(self, step: int, cur: Point, new: Point, atlas: Atlas) -> list:
         out = []
@@ -259,14 +276,16 @@ class _Watch:
             return [_Crossing(PointKind.EP, True, lambda u: min(u[self.m.coords[name]] - lo,
                                                                hi - u[self.m.coords[name]]),
                               f"{name} left [{lo:g}, {hi:g}]", name)]
-        for mo in self.m.monitors:
-            v, v0 = mo.fn(new.u) - mo.value, self.values[mo.name]
-            if step >= mo.grace and np.isfinite(v) and np.isfinite(v0) and v0 != 0 \
-                    and np.sign(v) != np.sign(v0):
+        values = self._values(new.u)
+        self._pending = (new.u, values)
+        for mo, v, v0 in zip(self.m.monitors, values, self.values):
+            # a sign change between finite values (plain floats: this runs every step)
+            if step >= mo.grace and math.isfinite(v) and math.isfinite(v0) and v0 != 0 \
+                    and (v > 0) - (v < 0) != (v0 > 0) - (v0 < 0):
                 out.append(_Crossing(mo.kind, mo.terminal,
                                      lambda u, mo=mo: mo.fn(u) - mo.value, mo.name, mo.source))
-        for k, i in self.m.coords.items():
-            a, b = self.signs[k], new.t[i]
+        for (k, i), a in zip(self.coords, self.signs):
+            b = new.t[i]
             # a coordinate constant along the branch (|t_i| ~ rounding) has no fold
             if a * b < 0 and max(abs(a), abs(b)) > 1e-8:
                 out.append(_Crossing(PointKind.FP, False,

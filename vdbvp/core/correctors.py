@@ -9,97 +9,152 @@ raises :class:`CorrectorError`. It never returns an unconverged point.
 
 * :class:`IpoptCorrector`: IPOPT on the square NLP (the robust default; the
   predictor and tangent are NLP parameters, so a step rebuilds nothing);
-* :class:`NewtonCorrector`: chord-Newton with sparse LU on CasADi's own
-  pattern, falling back to IPOPT when it fails.
+* :class:`NewtonCorrector`: chord-Newton, falling back to IPOPT when it fails.
 
-Choose one by object (``NewtonCorrector()``) or by name (``corrector("newton")``).
+Both evaluate G and its Jacobian on fixed buffers (one call returns the
+residual and the Jacobian's nonzeros) and factorise with
+:class:`~vdbvp.core.sparselu.SparseLU` (a native refactorisation when a C
+compiler works, SuperLU otherwise); ``native`` (a
+:class:`~vdbvp.core.compiled.CompileOptions`) says what to build, None builds
+nothing. ``CompileOptions(functions=True)`` also compiles the problem's own
+functions, the fastest corrector. Choose one by object (``NewtonCorrector()``)
+or by name (``corrector("newton")``).
 """
 
 from __future__ import annotations
 
 import abc
+import math
 
 import casadi as ca
 import numpy as np
-from scipy.sparse import csc_matrix, csr_matrix, vstack
-from scipy.sparse.linalg import splu, spsolve
+from scipy.sparse import csr_matrix, vstack
+from scipy.sparse.linalg import spsolve
 
 from ..errors import SolverError, VdbvpError
+from .compiled import CompileOptions
+from .kernel import Kernel
 from .solvers import check_interrupt, polish, square_nlpsol
+
+DEFAULT_NATIVE = CompileOptions()      # the native LU only: built once per machine
 
 
 class CorrectorError(SolverError):
     """A corrector did not converge; the atlas halves the step."""
 
 
-class ArclengthSystem:
-    """G(u; u_pred, t) = [F(u); t.W(u - u_pred)] and its Jacobian, with a cached LU."""
+_NEWTON_STATUS = {1: "diverged", 2: "did not converge", 5: "could not evaluate the residual",
+                  11: "needs a pivot order it cannot get", 12: "met a singular Jacobian"}
 
-    def __init__(self, manifold):
+
+class ArclengthSystem:
+    """G(u; u_pred, t) = [F(u); t.W(u - u_pred)], its Jacobian and an LU of it.
+
+    The LU is the last one :meth:`factor` made (at ``lu_at`` = (u, t)); the
+    corrector's last LU may serve the next tangent (``reuse``).
+    """
+
+    def __init__(self, manifold, native: CompileOptions | None = DEFAULT_NATIVE):
         u, F = manifold.u, manifold.F
         N = u.numel()
         if F.numel() != N - 1:
             raise VdbvpError(f"continuation needs n equations in n+1 unknowns; got "
                              f"{F.numel()} equations in {N} unknowns")
-        self.N, self.manifold = N, manifold
+        self.N, self.manifold, self.native = N, manifold, native
         self.weights = np.ones(N) if manifold.weights is None else np.asarray(manifold.weights)
         up, tp = ca.SX.sym("u_pred", N), ca.SX.sym("t", N)
         g = ca.vertcat(F, ca.dot(tp * ca.DM(self.weights), u - up))
         self.u, self.par, self.g = u, ca.vertcat(up, tp), g
+        self._jac = ca.jacobian(g, u)
         self.G = ca.Function("G", [u, self.par], [g])
-        self.JG = ca.Function("JG", [u, self.par], [ca.jacobian(g, u)])
+        self.JG = ca.Function("JG", [u, self.par], [self._jac])
         self.JF = ca.Function("JF", [u], [ca.jacobian(F, u)])
-        sp = self.JG.sparsity_out(0)
-        self._pattern = (np.array(sp.row()), np.array(sp.colind()), (sp.size1(), sp.size2()))
-        self._lu = None                      # (key, LU of JG) reused by tangent()
+        self._kernel = None
+        self.lu = None
+        self.lu_at = None                    # (u, t bytes) of the LU (u None: a Newton iterate)
         self._lu_fresh = False               # made by this step's corrector?
+        self._tan = None                     # the compiled loop's tangent from that LU
+        self._e = np.zeros(N)
+        self._e[-1] = 1.0
         self.cache = {}                      # per-corrector objects (an IPOPT solver)
+
+    @property
+    def kernel(self) -> Kernel:
+        """Built on first use: a continuation that never runs compiles nothing."""
+        if self._kernel is None:
+            self._kernel = Kernel(self.u, self.par, self.g, self._jac, self.native)
+            self.lu = self._kernel.lu
+        return self._kernel
 
     def params(self, u_pred: np.ndarray, t: np.ndarray) -> np.ndarray:
         return np.concatenate([u_pred, t])
 
     def residual(self, u: np.ndarray, par: np.ndarray) -> np.ndarray:
-        return np.asarray(self.G(u, par)).ravel()
+        return self.kernel.residual(u, par)
 
-    def jacobian(self, u: np.ndarray, par: np.ndarray) -> csc_matrix:
-        """JG as a scipy CSC matrix, from CasADi's own column-compressed pattern."""
-        row, colind, shape = self._pattern
-        return csc_matrix((np.array(self.JG(u, par).nonzeros()), row, colind), shape=shape)
+    def jacobian(self, u: np.ndarray, par: np.ndarray):
+        """JG as a scipy CSC matrix (CasADi's own column-compressed pattern)."""
+        return self.kernel.lu.matrix(self.kernel.gj(u, par)[1])
 
-    def factor(self, u: np.ndarray, par: np.ndarray, for_tangent: bool = False):
-        """LU of JG at (u, par); one made by a corrector may serve the next tangent."""
-        key = (u.tobytes(), par[self.N:].tobytes())
-        if self._lu is None or self._lu[0] != key:
-            self._lu = (key, splu(self.jacobian(u, par)))
-        self._lu_fresh = not for_tangent
-        return self._lu[1]
+    def factor(self, u: np.ndarray, par: np.ndarray, for_tangent: bool = False) -> np.ndarray:
+        """LU of JG at (u, par), kept for solves; returns the residual G(u) (one call)."""
+        try:
+            r = self.kernel.factor(u, par)
+        except RuntimeError as exc:          # SuperLU's or SparseLU's "singular"
+            raise CorrectorError(f"corrector: singular Jacobian ({exc})") from None
+        self.lu_at = (u.copy(), par[self.N:].tobytes())
+        self._lu_fresh, self._tan = not for_tangent, None
+        return r
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        x = self.lu.solve(b)
+        if not np.all(np.isfinite(x)):
+            raise CorrectorError("corrector: the linear solve gave non-finite values")
+        return x
+
+    def newton(self, u_pred: np.ndarray, t: np.ndarray, tol: float, maxiter: int) -> tuple:
+        """The compiled chord-Newton loop (``native.functions``): (u, iterations);
+        its last LU and the tangent from it serve the next :meth:`tangent` (reuse)."""
+        try:
+            status, u, it, res, tan = self.kernel.newton(u_pred, t, tol, maxiter)
+        except RuntimeError as exc:          # SuperLU found the Jacobian singular
+            raise CorrectorError(f"corrector: singular Jacobian ({exc})") from None
+        self.lu_at, self._lu_fresh, self._tan = (None, t.tobytes()), True, tan
+        if status:
+            self._lu_fresh = False
+            raise CorrectorError(f"corrector: Newton {_NEWTON_STATUS.get(status, status)} "
+                                 f"(residual {res:.3g} after {it} iterations)")
+        return u, it
 
     def norm(self, v: np.ndarray) -> float:
-        return float(np.sqrt(v @ (self.weights * v)))
+        return math.sqrt(float(v @ (self.weights * v)))
 
     def tangent(self, u: np.ndarray, t_prev: np.ndarray, reuse: bool = False) -> np.ndarray:
         """Null vector of JF(u), oriented along t_prev: [JF; (W t_prev)^T] t = e_N.
 
-        ``reuse``: take the corrector's last LU (a Jacobian a chord step away
-        from u): accurate enough to predict and to measure angles, not to
-        locate folds.
+        An LU at exactly (u, t_prev) is used as it is. ``reuse``: take the
+        corrector's last LU (a Jacobian a chord step away from u): accurate
+        enough to predict and to measure angles, not to locate folds.
         """
-        rhs = np.zeros(self.N)
-        rhs[-1] = 1.0
         try:
-            # only an LU this step's corrector made (a chord step away from u) will do
-            same = self._lu_fresh and self._lu[0][1] == t_prev.tobytes()
-            lu = self._lu[1] if reuse and same else self.factor(u, self.params(u, t_prev),
-                                                                for_tangent=True)
-            self._lu_fresh = False
-            t = lu.solve(rhs)
+            at = self.lu_at
+            same_t = at is not None and at[1] == t_prev.tobytes()
+            fresh = reuse and self._lu_fresh and same_t
+            if fresh and self._tan is not None:
+                t = self._tan                # the compiled loop solved for it already
+            else:
+                if not (fresh or (same_t and at[0] is not None and np.array_equal(at[0], u))):
+                    self.factor(u, self.params(u, t_prev), for_tangent=True)
+                t = self.solve(self._e)
+            self._lu_fresh, self._tan = False, None
         except RuntimeError:              # singular: fall back to a least-squares view
             J = csr_matrix(self.JF(u).sparse())
             A = vstack([J, csr_matrix((self.weights * t_prev).reshape(1, -1))]).tocsc()
-            t = spsolve(A, rhs)
-        if not np.all(np.isfinite(t)):
+            t = spsolve(A, self._e)
+        norm = self.norm(t)
+        if not math.isfinite(norm) or norm == 0:
             raise CorrectorError("tangent: the Jacobian is singular here")
-        return t / self.norm(t)
+        return t / norm
 
 
 class Corrector(abc.ABC):
@@ -107,6 +162,7 @@ class Corrector(abc.ABC):
     max |G(u)| <= tol, or raises CorrectorError; KeyboardInterrupt passes through."""
 
     name = "?"
+    native: CompileOptions | None = DEFAULT_NATIVE
 
     @abc.abstractmethod
     def correct(self, system: ArclengthSystem, u_pred: np.ndarray, t: np.ndarray,
@@ -115,10 +171,12 @@ class Corrector(abc.ABC):
 
 
 class IpoptCorrector(Corrector):
+    """IPOPT on the square system; Newton steps only when IPOPT's point misses ``tol``."""
+
     name = "ipopt"
 
-    def __init__(self, max_iter: int = 30):
-        self.max_iter = max_iter
+    def __init__(self, max_iter: int = 30, native: CompileOptions | None = DEFAULT_NATIVE):
+        self.max_iter, self.native = max_iter, native
 
     def _solver(self, system: ArclengthSystem):
         key = ("ipopt", self.max_iter)
@@ -134,11 +192,13 @@ class IpoptCorrector(Corrector):
         st = solver.stats()
         check_interrupt(st)
         u = np.asarray(sol["x"]).ravel()
-        if st.get("success", False):
-            u = polish(u, par, system.G, system.JG)
         res = np.abs(system.residual(u, par))
+        ok = st.get("success", False)
+        if ok and not res.max() <= tol:
+            u = polish(u, par, system.G, system.JG)
+            res = np.abs(system.residual(u, par))
         worst = float(res.max())
-        if not st.get("success", False) or not worst <= tol:
+        if not ok or not worst <= tol:
             k = int(np.argmax(res))
             describe = system.manifold.describe
             name = describe(k) if describe and k < system.N - 1 else "arclength"
@@ -153,9 +213,10 @@ class NewtonCorrector(Corrector):
 
     name = "newton"
 
-    def __init__(self, maxiter: int = 12, fallback: Corrector | None = None):
-        self.maxiter = maxiter
-        self.fallback = IpoptCorrector() if fallback is None else fallback
+    def __init__(self, maxiter: int = 12, fallback: Corrector | None = None,
+                 native: CompileOptions | None = DEFAULT_NATIVE):
+        self.maxiter, self.native = maxiter, native
+        self.fallback = IpoptCorrector(native=native) if fallback is None else fallback
         self.stats = {"newton": 0, "fallbacks": 0}
 
     def correct(self, system, u_pred, t, tol):
@@ -170,28 +231,24 @@ class NewtonCorrector(Corrector):
             return self.fallback.correct(system, u_pred, t, tol)
 
     def _newton(self, system, u_pred, t, tol):
+        if system.kernel.compiled:
+            return system.newton(u_pred, t, tol, self.maxiter)
         par = system.params(u_pred, t)
         u = u_pred.copy()
-        r = system.residual(u, par)
+        r = system.factor(u, par)
         norm = np.abs(r).max()
-        lu = None
         for it in range(1, self.maxiter + 1):
-            try:
-                if lu is None:
-                    lu = system.factor(u, par)
-                du = lu.solve(-r)
-            except RuntimeError as exc:
-                raise CorrectorError(f"corrector: singular Jacobian ({exc})")
+            du = system.solve(-r)
             u = u + du
             r = system.residual(u, par)
             new = np.abs(r).max()
             if not np.isfinite(new) or (it > 3 and new > 0.5 * norm):
                 raise CorrectorError(f"corrector: Newton diverged (residual {new:.3g})")
-            if new > 0.25 * norm:
-                lu = None                               # slow: refresh the Jacobian
-            norm = new
+            slow, norm = new > 0.25 * norm, new
             if norm <= 1e-12 or (norm <= tol and np.abs(du).max() <= 1e-10 * (1 + np.abs(u).max())):
                 return u, it
+            if slow:                                    # refresh the Jacobian here
+                r = system.factor(u, par)
         raise CorrectorError(f"corrector: Newton did not converge in {self.maxiter} iterations "
                              f"(residual {norm:.3g})")
 
