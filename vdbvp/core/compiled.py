@@ -119,16 +119,15 @@ def casadi_source(fns: list) -> str:
     return cg.dump()
 
 
-def fast_functions(fns: list, compile: CompileOptions | None = None) -> list:
-    """FastFunctions of ``fns``, compiled into one library when ``compile.functions``."""
-    lib, reason = None, None
-    if compile is not None and compile.functions:
-        try:
-            lib = build_library(casadi_source(fns), fns[0].name(), compile)
-        except BuildError as exc:
-            reason = str(exc)
-            warn_fallback(f"compiled functions {fns[0].name()}", reason)
-    return [FastFunction(fn, lib, reason) for fn in fns]
+def agrees(fast: "FastFunction", fn: ca.Function, seed: int = 0) -> bool:
+    """Does the compiled ``fast`` give CasADi's own values at a random point? A
+    library that builds but computes something else is not used."""
+    rng = np.random.default_rng(seed)
+    args = [rng.uniform(0.1, 1.0, a.size) for a in fast.ins]
+    ref = [np.asarray(d.nonzeros()) for d in fn.call([ca.DM(a) for a in args])]
+    with np.errstate(all="ignore"):
+        return all(np.allclose(g, r, rtol=1e-9, atol=1e-12, equal_nan=True)
+                   for g, r in zip(fast(*args), ref))
 
 
 _I64 = ctypes.c_longlong

@@ -112,13 +112,17 @@ class ArclengthSystem:
             raise CorrectorError("corrector: the linear solve gave non-finite values")
         return x
 
-    def newton(self, u_pred: np.ndarray, t: np.ndarray, tol: float, maxiter: int) -> tuple:
-        """The compiled chord-Newton loop (``native.functions``): (u, iterations);
-        its last LU and the tangent from it serve the next :meth:`tangent` (reuse)."""
+    def newton(self, u_pred: np.ndarray, t: np.ndarray, tol: float, maxiter: int):
+        """The compiled chord-Newton loop (``native.functions``): (u, iterations), or
+        None when it cannot run natively; its last LU and the tangent from it serve
+        the next :meth:`tangent` (reuse)."""
         try:
-            status, u, it, res, tan = self.kernel.newton(u_pred, t, tol, maxiter)
+            out = self.kernel.newton(u_pred, t, tol, maxiter)
         except RuntimeError as exc:          # SuperLU found the Jacobian singular
             raise CorrectorError(f"corrector: singular Jacobian ({exc})") from None
+        if out is None:
+            return None
+        status, u, it, res, tan = out
         self.lu_at, self._lu_fresh, self._tan = (None, t.tobytes()), True, tan
         if status:
             self._lu_fresh = False
@@ -232,7 +236,9 @@ class NewtonCorrector(Corrector):
 
     def _newton(self, system, u_pred, t, tol):
         if system.kernel.compiled:
-            return system.newton(u_pred, t, tol, self.maxiter)
+            out = system.newton(u_pred, t, tol, self.maxiter)
+            if out is not None:
+                return out
         par = system.params(u_pred, t)
         u = u_pred.copy()
         r = system.factor(u, par)

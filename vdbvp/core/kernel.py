@@ -20,8 +20,8 @@ import ctypes
 import casadi as ca
 import numpy as np
 
-from .compiled import BuildError, CompileOptions, FastFunction, build_library, casadi_source, \
-    warn_fallback
+from .compiled import (BuildError, CompileOptions, FastFunction, agrees, build_library,
+                       casadi_source, warn_fallback)
 from .sparselu import C_SOURCE as LU_SOURCE, SparseLU
 
 NEWTON_C = r"""
@@ -94,14 +94,16 @@ class Kernel:
     def __init__(self, u, par, g, jac, native: CompileOptions | None):
         self.N = u.numel()
         fns = [ca.Function("vdbvp_g", [u, par], [g]), ca.Function("vdbvp_gj", [u, par], [g, jac])]
-        lib, reason = None, None
+        lib, self.fallback = None, None
         if native is not None and native.functions:
             try:
                 lib = build_library(self._source(fns), "vdbvp_kernel", native)
+                if not all(agrees(FastFunction(fn, lib), fn) for fn in fns):
+                    raise BuildError("the compiled residual differs from CasADi's")
             except BuildError as exc:
-                reason = str(exc)
-                warn_fallback("compiled corrector kernel", reason)
-        self.g, self.gj = (FastFunction(fn, lib, reason) for fn in fns)
+                lib, self.fallback = None, str(exc)
+                warn_fallback("compiled corrector kernel", self.fallback)
+        self.g, self.gj = (FastFunction(fn, lib, self.fallback) for fn in fns)
         sp = jac.sparsity()
         self.lu = SparseLU(sp.colind(), sp.row(), self.N, native, lib=lib)
         self.compiled = lib is not None
@@ -141,9 +143,10 @@ class Kernel:
         self.lu.factor(jac)
         return r.copy()
 
-    def newton(self, u_pred, t, tol: float, maxiter: int) -> tuple:
+    def newton(self, u_pred, t, tol: float, maxiter: int) -> tuple | None:
         """The whole chord-Newton loop in C from u_pred along t:
-        (status, u, iterations, residual, tangent or None).
+        (status, u, iterations, residual, tangent or None); None when the native LU
+        was dropped (the caller runs the loop in Python).
 
         A pivot the fixed order cannot take is handled here: the order is chosen
         afresh (SuperLU) at the Jacobian of the iterate and the loop rerun.
@@ -155,6 +158,8 @@ class Kernel:
             self._par[N:] = t
             if not self.lu.ordered:
                 self.lu.choose_order(self.gj(u_pred, self._par)[1])
+            if not self.lu.native:
+                return None
             status = self._newton(tol, maxiter)
             if status in (11, 12) and attempt == 0:
                 self.lu.choose_order(self._jac)   # raises when SuperLU finds it singular

@@ -188,6 +188,8 @@ class SparseLU:
             return
         if self._order is None or self._refactor(values):
             self.choose_order(values)
+            if self._lib is None:                  # dropped by the check
+                return
             status = self._refactor(values)
             if status:
                 raise SingularMatrix(f"LU: no usable pivot in column {self.struct.bad}")
@@ -216,6 +218,20 @@ class SparseLU:
         for name, a in arrays.items():
             setattr(self.struct, name, a.ctypes.data)
         self.repivots += 1
+        self._check(lu, values)
+
+    def _check(self, lu, values) -> None:
+        """The native refactorisation must solve as SuperLU does at the matrix that chose
+        its order; a library that builds but computes something else is dropped."""
+        b = np.linspace(1.0, 2.0, self.n)
+        ok = self._refactor(values) == 0
+        if ok:
+            x, ref = self.solve(b), lu.solve(b)
+            ok = bool(np.all(np.abs(x - ref) <= 1e-8 * (1 + np.abs(ref).max())))
+        if not ok:
+            self._lib, self._lu = None, lu
+            self.fallback = "the native LU disagrees with SuperLU"
+            warn_fallback("sparse LU", self.fallback)
 
     @property
     def ordered(self) -> bool:
