@@ -53,6 +53,8 @@ def build_runs(args) -> tuple:
     meshes = [(2, 5)] if args.quick else MESHES
     steps = 40 if args.quick else 600
     table = [Cs1Curve(c, n, k, steps, args.cache) for c in CORRECTORS for n, k in meshes]
+    if not args.quick:                     # the guarded route's default: multipliers too
+        table += [Cs1Curve(c, 2, 5, steps, args.cache, multipliers=True) for c in CORRECTORS]
     sweep = [] if args.quick else [Cs1Curve("newton", n, 5, steps, args.cache) for n in SWEEP]
     if args.auto:
         from .auto import AutoCurve, build

@@ -23,25 +23,32 @@ PHI0 = 2 * math.pi / 3            # the start of both tools' curves
 def _stick_exit(eps: float, phi: float) -> float:
     """First upward zero of h_f = sin t - eps f_n in [0, 2 pi)."""
     def h_f(t):
-        return math.sin(t) - eps * (1 + ALPHA * math.sin(t + phi))
+        return np.sin(t) - eps * (1 + ALPHA * np.sin(t + phi))
     ts = np.linspace(0, 2 * math.pi, 2001)
-    hv = [h_f(t) for t in ts]
-    k = next(i for i in range(len(ts) - 1) if hv[i] < 0 <= hv[i + 1])
+    hv = h_f(ts)
+    k = int(np.flatnonzero((hv[:-1] < 0) & (hv[1:] >= 0))[0])
     return brentq(h_f, ts[k], ts[k + 1], xtol=1e-15)
 
 
 def _slip_end(v, t0: float, sign: float) -> float:
     """First zero of the slip velocity v(t) after t0 (sign: +1 forward, -1 backward)."""
     grid = np.linspace(t0 + 1e-3, t0 + 2 * math.pi, 4001)
-    vals = [sign * v(t) for t in grid]
-    j = next(i for i in range(len(grid) - 1) if vals[i] > 0 >= vals[i + 1])
+    vals = sign * v(grid)
+    j = int(np.flatnonzero((vals[:-1] > 0) & (vals[1:] <= 0))[0])
     return brentq(v, grid[j], grid[j + 1], xtol=1e-15)
 
 
 def _forward(eps, phi, t0):
     def v(t):
-        return math.cos(t0) - math.cos(t) - eps * ((t - t0) - ALPHA * (math.cos(t + phi) -
-                                                                      math.cos(t0 + phi)))
+        return np.cos(t0) - np.cos(t) - eps * ((t - t0) - ALPHA * (np.cos(t + phi) -
+                                                                  np.cos(t0 + phi)))
+    return v
+
+
+def _backward(eps, phi, ts):
+    def v(t):
+        return np.cos(ts) - np.cos(t) + eps * ((t - ts) - ALPHA * (np.cos(t + phi) -
+                                                                  np.cos(ts + phi)))
     return v
 
 
@@ -66,7 +73,7 @@ def max_eps_error(points) -> float:
     for eps, phi in points:
         try:
             worst = max(worst, float(cs1_eps_error(eps, phi)))
-        except (StopIteration, ValueError):
+        except (IndexError, ValueError):
             worst = math.inf
     return worst
 
@@ -86,11 +93,9 @@ class Cs1Orbit:
         return self.t0 - (self.te - 2 * math.pi), self.ts - self.t0, self.te - self.ts
 
     def velocity(self, t: float, part: str) -> float:
-        if part == "forward":
-            return _forward(self.eps, self.phi, self.t0)(t)
-        e, a, phi, ts = self.eps, ALPHA, self.phi, self.ts
-        return math.cos(ts) - math.cos(t) + e * ((t - ts) - a * (math.cos(t + phi) -
-                                                                math.cos(ts + phi)))
+        slip = _forward(self.eps, self.phi, self.t0) if part == "forward" else \
+            _backward(self.eps, self.phi, self.ts)
+        return float(slip(t))
 
 
 def cs1_orbit(phi: float = PHI0) -> Cs1Orbit:
@@ -98,6 +103,5 @@ def cs1_orbit(phi: float = PHI0) -> Cs1Orbit:
     eps = brentq(lambda e: cs1_residual(e, phi), 0.70, 0.74, xtol=1e-15)
     t0 = _stick_exit(eps, phi)
     ts = _slip_end(_forward(eps, phi, t0), t0, +1)
-    orb = Cs1Orbit(eps, phi, t0, ts, ts)
-    te = _slip_end(lambda t: orb.velocity(t, "backward"), ts, -1)
+    te = _slip_end(_backward(eps, phi, ts), ts, -1)
     return Cs1Orbit(eps, phi, t0, ts, te)

@@ -56,6 +56,11 @@ def _verdict(runs: list) -> list:
                                          f"{'met' if ratio <= target else 'missed'})")
         out.append(f"* vdbvp {config} at its cheapest accurate mesh {best.ntst} x {best.ncol}: "
                    f"{best.ms_per_step:.3f} ms, **{ratio:.2f}x** AUTO{goal}.")
+    for r in runs:
+        if r.tool == "vdbvp" and r.config.endswith("multipliers") and r.cpu_s:
+            out.append(f"* vdbvp {r.config} at {r.ntst} x {r.ncol} (what `continue_curve` "
+                       f"does by default): {r.ms_per_step:.3f} ms, "
+                       f"{r.ms_per_step / ref.ms_per_step:.1f}x AUTO.")
     return out
 
 
@@ -87,6 +92,12 @@ def markdown(results: dict, runs: list, sweep: list) -> str:
         *_table(runs, ref),
         "",
         *_verdict(runs),
+        "",
+        "The rows without multipliers time the continuation with vdbvp's admissibility "
+        "monitors but without the Floquet multipliers that the guarded route also "
+        "watches at every point (ST, PD, NS): AUTO-07p computes no multipliers for a "
+        "boundary value problem, so these rows compare the same work. The rows "
+        "`+ multipliers` are the route as it runs by default.",
         "",
         "Configurations: `ipopt` is the default corrector (IPOPT on the square system; "
         "tangent and residual checks on buffers, native LU); `newton` is the chord-Newton "

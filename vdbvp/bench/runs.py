@@ -35,6 +35,7 @@ class Run:
     max_eps_error: float = math.inf
     setup_s: float = 0.0          # CPU before the first timed run (build, walk, compile)
     note: str = ""
+    watched: int = 0              # monitors evaluated at every point (vdbvp)
 
     @property
     def ms_per_step(self) -> float:
@@ -81,11 +82,20 @@ def cs1_spec(max_steps: int | None = None):
                      boxes={"eps": (0.001, 0.999)}, max_steps=max_steps)
 
 
+MULTIPLIER_KINDS = ("ST", "PD", "NS")
+
+
 class Cs1Curve:
-    """cs1 with one corrector configuration on one mesh, built once, timed on demand."""
+    """cs1 with one corrector configuration on one mesh, built once, timed on demand.
+
+    The guarded route also watches the Floquet multipliers at every point (ST, PD,
+    NS monitors). AUTO-07p computes none for a boundary value problem, so by
+    default the timed runs leave those monitors out (the same work as AUTO plus
+    vdbvp's admissibility margins); ``multipliers=True`` keeps them.
+    """
 
     def __init__(self, corrector: str, ntst: int, ncol: int, max_steps: int = 600,
-                 cache_dir: str | None = None):
+                 cache_dir: str | None = None, multipliers: bool = False):
         from ..core.atlas import AtlasOptions
         from ..core.collocation import Collocation
         from ..core.curves import Numerics, continue_curve
@@ -99,7 +109,11 @@ class Cs1Curve:
         two, br = self.curve.continuation, self.curve.branch
         start = br.points[br.info["halves"][0]]
         self._start = (start.u[: two.bvp.nw].copy(), two.param_dict(start.u))
-        self.run = Run("vdbvp", corrector, ntst, ncol, two.atlas.N, len(br.points),
+        if not multipliers:
+            two.manifold.monitors = [m for m in two.manifold.monitors
+                                     if m.kind.name not in MULTIPLIER_KINDS]
+        config = corrector + (" + multipliers" if multipliers else "")
+        self.run = Run("vdbvp", config, ntst, ncol, two.atlas.N, len(br.points),
                        br.steps, setup_s=self.setup_s)
         self.run.max_eps_error = self._error(br)
         self.run.note = "; ".join(str(s) for s in br.stops)
@@ -120,9 +134,12 @@ class Cs1Curve:
         halves = [two.run(two.start(w0, params, {"phi": d})) for d in (-1, +1)]
         cpu = time.process_time() - c0
         br = Branch.join(*halves)
+        if not self.run.cpu_s:                   # the monitors timed may differ from the build's
+            self.run.points, self.run.steps = len(br.points), br.steps
         if br.steps != self.run.steps:           # a re-run must be the same curve
             raise RuntimeError(f"cs1 with {self.run.config} at {self.run.ntst}x{self.run.ncol}"
                                f": {br.steps} steps, the first run had {self.run.steps}")
+        self.run.watched = len(two.manifold.monitors)
         self.run.max_eps_error = max(self.run.max_eps_error, self._error(br))
         self.run.cpu_s.append(cpu)
         return cpu

@@ -27,6 +27,7 @@ cheap enough for every continuation step.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -142,16 +143,17 @@ class Admissibility:
 
 
 # ------------------------------------------------------------------ the rules
-def guard_margin(lowest: list, target: str) -> float:
+def guard_margin(lowest: list, target: str, fmin=min):
     """> 0 iff the rules pick ``target``: its guards hold and every earlier rule fails.
 
-    ``lowest``: (mode, smallest guard value, +inf for an unguarded rule) in rule order.
+    ``lowest``: (mode, smallest guard value, +inf for an unguarded rule) in rule order;
+    ``fmin``: the smaller of two values (``casadi.fmin`` on expressions).
     """
     m = np.inf
     for mode, low in lowest:
         if mode == target:
-            return float(min(m, low))
-        m = min(m, -low)
+            return fmin(m, low)
+        m = fmin(m, -low)
     return -np.inf
 
 
@@ -188,7 +190,7 @@ def _boundary(k, name, mode, event, rate: float, lowest: list, target: str,
     tr_key = MarginKey(k, MarginKind.TRANSVERSAL, event)
     g_key = MarginKey(k, MarginKind.GUARD, f"{mode} -> {target}")
     return [Margin(tr_key, name, float(rate), t_end),
-            Margin(g_key, name, guard_margin(lowest, target), t_end)]
+            Margin(g_key, name, float(guard_margin(lowest, target)), t_end)]
 
 
 def _is_wrap(system, trip) -> bool:
@@ -327,7 +329,7 @@ class NodeMargins:
     # ---- the flat layout
     def _flatten(self):
         """Keys in the order the mapping lists them, and one output vector holding, in
-        key order, the margins and their times, the smallest guard of each rule, and
+        key order, the margins (the guard rule on expressions) and their times, and
         each inside condition's node values, times and interior-minimum flags."""
         raw, w = ca.vertcat(*self._outs), self.bvp.w_sym
         bvp = self.bvp
@@ -339,7 +341,7 @@ class NodeMargins:
             start.append(t0 + cum)
             cum = cum + d
         self.keys, self._trips, vals, times = [], [], [], []
-        gmins, series, self._guards, inside = [], [], [], []
+        series, inside = [], []
         for rec in self.layout:
             k, trip, idx = rec["k"], rec["trip"], rec["pieces"]
 
@@ -365,21 +367,17 @@ class NodeMargins:
                 o_rate, guards, target = rec["boundary"]
                 t_end = start[idx[-1]] + dur[idx[-1]]
                 add(MarginKey(k, MarginKind.TRANSVERSAL, trip.event), raw[o_rate], t_end)
-                rules = []
-                for mode, og, ng in guards:
-                    rules.append((mode, len(gmins) if og is not None else None))
-                    if og is not None:
-                        gmins.append(ca.mmin(raw[og: og + ng]))
-                self._guards.append((add(MarginKey(k, MarginKind.GUARD,
-                                                   f"{trip.mode} -> {target}"), 0, t_end),
-                                     rules, target))
+                lowest = [(mode, ca.mmin(raw[og: og + ng]) if og is not None else np.inf)
+                          for mode, og, ng in guards]
+                add(MarginKey(k, MarginKind.GUARD, f"{trip.mode} -> {target}"),
+                    guard_margin(lowest, target, ca.fmin), t_end)
         self.index = {key: i for i, key in enumerate(self.keys)}
         self._inside_keys = np.array(inside, int)
         self._present = np.ones(len(self.keys), bool)     # inside ones: where found
         self._present[self._inside_keys] = False
-        return self._pack(vals, times, gmins, series)
+        return self._pack(vals, times, series)
 
-    def _pack(self, vals, times, gmins, series):
+    def _pack(self, vals, times, series):
         """The output vector; offsets of its parts and of each inside series kept."""
         K, cs, ts, flags, self._series = len(vals), [], [], [], []
         for n, (c, t, cuts) in enumerate(series):
@@ -389,22 +387,18 @@ class NodeMargins:
                 flags.append((c[q] <= c[q - 1]) * (c[q] <= c[q + 1]) if interior else 0)
             cs += c
             ts += t
-        self._off = {"g": 2 * K, "c": 2 * K + len(gmins)}
+        self._off = {"c": 2 * K}
         self._off["t"] = self._off["c"] + len(cs)
         self._off["f"] = self._off["t"] + len(ts)
         self._s_id = np.concatenate([np.full(m, n) for n, (_, m) in enumerate(self._series)]) \
             if series else np.zeros(0, int)
-        return ca.vertcat(*[ca.SX(x) for x in vals + times + gmins + cs + ts + flags])
+        return ca.vertcat(*[ca.SX(x) for x in vals + times + cs + ts + flags])
 
     def values(self, w, p) -> tuple:
         """(values, times, present) in the order of ``keys``; absent margins are NaN."""
         out = self._fast(w, p)[0].copy()
         K, off = len(self.keys), self._off
         vals, times, present = out[:K], out[K: 2 * K], self._present.copy()
-        g = out[off["g"]: off["c"]]
-        for i, rules, target in self._guards:
-            vals[i] = guard_margin([(mode, g[j] if j is not None else np.inf)
-                                    for mode, j in rules], target)
         if len(self._inside_keys):
             vals[self._inside_keys] = np.nan
             for j in np.flatnonzero(out[off["f"]: off["f"] + len(self._s_id)]).tolist():
@@ -429,24 +423,27 @@ class MarginMap(Mapping):
     """Read-only {MarginKey: Margin} over one flat evaluation; Margins built on demand."""
 
     def __init__(self, nm: NodeMargins, vals, times, present):
-        self._nm, self._vals, self._times, self._present = nm, vals, times, present
+        self._nm, self._index = nm, nm.index
+        self._vals, self._present = vals.tolist(), present.tolist()   # plain floats: fast lookups
+        self._times = times
 
     def __getitem__(self, key: MarginKey) -> Margin:
-        i = self._nm.index[key]
+        i = self._index[key]
         if not self._present[i]:
             raise KeyError(key)
-        return Margin(key, self._nm._trips[i], float(self._vals[i]), float(self._times[i]))
+        return Margin(key, self._nm._trips[i], self._vals[i], float(self._times[i]))
 
     def value(self, key: MarginKey) -> float:
         """The margin's value; NaN when it is absent."""
-        i = self._nm.index.get(key)
-        return float(self._vals[i]) if i is not None and self._present[i] else float("nan")
+        i = self._index.get(key)
+        return self._vals[i] if i is not None and self._present[i] else math.nan
 
     def __iter__(self):
-        return (self._nm.keys[i] for i in np.nonzero(self._present)[0])
+        keys = self._nm.keys
+        return (keys[i] for i, here in enumerate(self._present) if here)
 
     def __len__(self) -> int:
-        return int(self._present.sum())
+        return sum(self._present)
 
 
 def _pieces_of(problem) -> dict:
