@@ -96,6 +96,11 @@ def main(argv=None) -> int:
         for c in table + sweep:
             c.time_once()
     results = _results(args, repeats, load0, table, sweep)
+    from .runs import breakdown
+    best = min((c for c in table if isinstance(c, Cs1Curve) and c.run.config == "newton-compiled"),
+               key=lambda c: c.run.ms_per_step)
+    results["breakdown"] = {"config": f"{best.run.config} {best.run.ntst} x {best.run.ncol}",
+                            "ms_per_step": breakdown(best)}
     _print(results)
     _write(md, out, results, [c.run for c in table], [c.run for c in sweep])
     return 0

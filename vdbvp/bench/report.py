@@ -64,6 +64,17 @@ def _verdict(runs: list) -> list:
     return out
 
 
+def _breakdown(b) -> list:
+    if not b:
+        return ["(not measured)"]
+    lines = [f"One extra run of {b['config']} with timers around its parts (CPU ms per step; "
+             "the timers add a little):", "", "| part | ms per step |", "|---|---|"]
+    lines += [f"| {k} | {v:.3f} |" for k, v in b["ms_per_step"].items()]
+    return lines + ["", "The margin monitors and the C2 monitor are the continuation's own "
+                    "(`Continuation.margins`, `params_of`, the entrance-rate function of "
+                    "`curves._guard`): each new point costs CasADi calls from Python there."]
+
+
 def markdown(results: dict, runs: list, sweep: list) -> str:
     """The whole of docs/performance.md."""
     ref = cheapest(runs, "AUTO-07p")
@@ -107,6 +118,10 @@ def markdown(results: dict, runs: list, sweep: list) -> str:
         "(`NewtonCorrector(native=CompileOptions(functions=True))`, built once per problem "
         "and mesh, cached in ~/.cache/vdbvp/native). AUTO-07p: `JAC=1` with the "
         "derivatives written out in `benchmarks/auto_cs1/cs1.f90`, `JAC=0` by differences.",
+        "",
+        "## Where a step's time goes",
+        "",
+        *_breakdown(results.get("breakdown")),
         "",
         "## Points per curve and cost across NTST",
         "",

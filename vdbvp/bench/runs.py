@@ -130,6 +130,9 @@ class Cs1Curve:
         from ..core.results import Branch
         two = self.curve.continuation
         w0, params = self._start
+        stability = getattr(two, "_stability", None)
+        if stability is not None:      # a re-run visits the same points: no cached multipliers
+            stability._cache.clear()
         c0 = time.process_time()
         halves = [two.run(two.start(w0, params, {"phi": d})) for d in (-1, +1)]
         cpu = time.process_time() - c0
@@ -143,3 +146,49 @@ class Cs1Curve:
         self.run.max_eps_error = max(self.run.max_eps_error, self._error(br))
         self.run.cpu_s.append(cpu)
         return cpu
+
+
+def _group(monitor) -> str:
+    from ..core.admissibility import MarginKey
+    if isinstance(monitor.source, MarginKey):
+        return "margin monitors"
+    if monitor.kind.name in MULTIPLIER_KINDS:
+        return "multiplier monitors"
+    return f"{monitor.kind.name} monitor"
+
+
+def breakdown(curve: Cs1Curve) -> dict:
+    """CPU ms per step of a run of both halves, by part: the corrector, the tangent, each
+    group of monitors, and the rest of the atlas. One extra run with timers around
+    those parts (which add a little); the monitors are restored after it."""
+    two = curve.curve.continuation
+    atlas, spent = two.atlas, {}
+
+    def timed(name, fn):
+        def call(*a, **k):
+            c0 = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.process_time() - c0
+        return call
+    monitors = list(two.manifold.monitors)
+    saved = [(m, m.fn) for m in monitors]
+    atlas.correct, atlas.tangent = timed("corrector", atlas.correct), \
+        timed("tangent", atlas.tangent)
+    for m in monitors:
+        m.fn = timed(_group(m), m.fn)
+    try:
+        steps = 0
+        c0 = time.process_time()
+        w0, params = curve._start
+        for d in (-1, +1):
+            steps += two.run(two.start(w0, params, {"phi": d})).steps
+        total = time.process_time() - c0
+    finally:
+        del atlas.correct, atlas.tangent
+        for m, fn in saved:
+            m.fn = fn
+    out = {k: 1e3 * v / steps for k, v in spent.items()}
+    out["rest of the step"] = 1e3 * total / steps - sum(out.values())
+    return out

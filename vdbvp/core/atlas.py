@@ -154,9 +154,9 @@ class Atlas:
                                              0.0, what=str(exc), terminal=True))
                 stop = Stop(StopReason.CORRECTOR_FAILED, str(exc))
                 break
-            ended = self._special_points(watch.crossings(step, cur, new, self), cur, h,
-                                         points, specials)
-            if ended is not None:
+            crossings = watch.crossings(step, cur, new, self)
+            ended = crossings and self._special_points(crossings, cur, h, points, specials)
+            if ended:
                 stop = ended
                 break
             new.seconds = time.perf_counter() - t_step      # predictor to monitors, all in
@@ -280,8 +280,8 @@ class _Watch:
         self._pending = (new.u, values)
         for mo, v, v0 in zip(self.m.monitors, values, self.values):
             # a sign change between finite values (plain floats: this runs every step)
-            if step >= mo.grace and math.isfinite(v) and math.isfinite(v0) and v0 != 0 \
-                    and (v > 0) - (v < 0) != (v0 > 0) - (v0 < 0):
+            if v0 != 0 and (v == 0 or (v > 0) != (v0 > 0)) and step >= mo.grace \
+                    and math.isfinite(v) and math.isfinite(v0):
                 out.append(_Crossing(mo.kind, mo.terminal,
                                      lambda u, mo=mo: mo.fn(u) - mo.value, mo.name, mo.source))
         for (k, i), a in zip(self.coords, self.signs):
