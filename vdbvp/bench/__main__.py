@@ -24,6 +24,8 @@ import tempfile                                    # noqa: E402
 import time                                        # noqa: E402
 from pathlib import Path                           # noqa: E402
 
+from ..errors import VdbvpError                    # noqa: E402
+from .auto import AutoError                        # noqa: E402
 from .runs import CORRECTORS, Cs1Curve             # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,18 +50,21 @@ def cold_start() -> float:
     return time.perf_counter() - t
 
 
-def build_runs(args) -> tuple:
-    """The curves to time: (vdbvp and AUTO runs of the table, the NTST sweep)."""
+def build_runs(args, work: Path) -> tuple:
+    """The curves to time: (vdbvp and AUTO runs of the table, the NTST sweep); AUTO's
+    files go to ``work``."""
+    exe = None
+    if args.auto:                                  # first: a missing AUTO fails at once
+        from .auto import build
+        exe = build(Path(args.auto), work)
     meshes = [(2, 5)] if args.quick else MESHES
     steps = 40 if args.quick else 600
     table = [Cs1Curve(c, n, k, steps, args.cache) for c in CORRECTORS for n, k in meshes]
     if not args.quick:                     # the guarded route's default: multipliers too
         table += [Cs1Curve(c, 2, 5, steps, args.cache, multipliers=True) for c in CORRECTORS]
     sweep = [] if args.quick else [Cs1Curve("newton", n, 5, steps, args.cache) for n in SWEEP]
-    if args.auto:
-        from .auto import AutoCurve, build
-        work = Path(tempfile.mkdtemp(prefix="vdbvp-auto-"))
-        exe = build(Path(args.auto), work)
+    if exe is not None:
+        from .auto import AutoCurve
         auto_meshes = [(2, 5)] if args.quick else AUTO_MESHES
         table += [AutoCurve(exe, work, n, k, jac) for jac in (1, 0) for n, k in auto_meshes]
         sweep += [] if args.quick else [AutoCurve(exe, work, n, 4, 1) for n in SWEEP]
@@ -85,16 +90,27 @@ def main(argv=None) -> int:
     if args.first_point:
         first_point()
         return 0
-    repeats = args.repeats or (1 if args.quick else 5)
+    repeats = args.repeats if args.repeats is not None else (1 if args.quick else 5)
     if not 1 <= repeats <= 100:
         ap.error(f"--repeats {repeats}: give 1..100")
+    if args.auto and not Path(args.auto).is_dir():
+        ap.error(f"--auto {args.auto}: no such folder (benchmarks/auto_cs1/run.sh builds AUTO)")
+    try:
+        return _bench(args, repeats)
+    except (AutoError, VdbvpError) as exc:
+        print(f"python -m vdbvp.bench: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+
+
+def _bench(args, repeats: int) -> int:
     md = args.md or (None if args.quick else str(ROOT / "docs" / "performance.md"))
     out = args.json or (None if args.quick else str(ROOT / "docs" / "bench-results.json"))
     load0 = os.getloadavg()[0]
-    table, sweep = build_runs(args)
-    for _ in range(repeats):                      # interleaved: both tools see the same load
-        for c in table + sweep:
-            c.time_once()
+    with tempfile.TemporaryDirectory(prefix="vdbvp-auto-") as work:
+        table, sweep = build_runs(args, Path(work))
+        for _ in range(repeats):                  # interleaved: both tools see the same load
+            for c in table + sweep:
+                c.time_once()
     results = _results(args, repeats, load0, table, sweep)
     from .runs import breakdown
     best = min((c for c in table if isinstance(c, Cs1Curve) and c.run.config == "newton-compiled"),

@@ -173,11 +173,16 @@ def breakdown(curve: Cs1Curve) -> dict:
                 spent[name] = spent.get(name, 0.0) + time.process_time() - c0
         return call
     monitors = list(two.manifold.monitors)
-    saved = [(m, m.fn) for m in monitors]
+    saved = [(m, m.fn, m.vector) for m in monitors]
     atlas.correct, atlas.tangent = timed("corrector", atlas.correct), \
         timed("tangent", atlas.tangent)
+    shared = {}                                    # a shared vector function: one timer
     for m in monitors:
         m.fn = timed(_group(m), m.fn)
+        if m.vector is not None:
+            g, i = m.vector
+            shared.setdefault(id(g), timed(_group(m), g))
+            m.vector = (shared[id(g)], i)
     try:
         steps = 0
         c0 = time.process_time()
@@ -187,8 +192,8 @@ def breakdown(curve: Cs1Curve) -> dict:
         total = time.process_time() - c0
     finally:
         del atlas.correct, atlas.tangent
-        for m, fn in saved:
-            m.fn = fn
+        for m, fn, vector in saved:
+            m.fn, m.vector = fn, vector
     out = {k: 1e3 * v / steps for k, v in spent.items()}
     out["rest of the step"] = 1e3 * total / steps - sum(out.values())
     return out

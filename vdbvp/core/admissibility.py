@@ -35,7 +35,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import minimize_scalar
 
-from .compiled import FastFunction
+from .compiled import CompileOptions, compiled_function
 from .orbit import Orbit
 from .results import PointKind
 
@@ -256,13 +256,14 @@ class NodeMargins:
     (an inside condition with no interior minimum has no margin).
     """
 
-    def __init__(self, bvp):
+    def __init__(self, bvp, native: CompileOptions | None = None):
+        """``native`` with ``functions``: the margin function compiled to C too."""
         self.bvp, self.sysm = bvp, bvp.system
         self._outs, self._pos = [], 0
         self.layout = [self._segment(k, idx) for k, idx in sorted(_pieces_of(bvp.problem).items())]
-        self.fn = ca.Function("margins", [bvp.w_sym, bvp.p_sym], [self._flatten()])
+        self.fn = ca.Function("vdbvp_margins", [bvp.w_sym, bvp.p_sym], [self._flatten()])
         del self._outs
-        self._fast = FastFunction(self.fn)
+        self._fast = compiled_function(self.fn, native)
 
     def _put(self, expr) -> int:
         expr = ca.SX(expr)
@@ -359,7 +360,7 @@ class NodeMargins:
                 o, ncols, labels, pi, ta, keep, cuts = rec["inside"]
                 nodes = np.nonzero(keep)[0]
                 for j, label in enumerate(labels):
-                    inside.append(add(MarginKey(k, MarginKind.INSIDE, label)))
+                    inside.append(add(MarginKey(k, MarginKind.INSIDE, label), np.nan))
                     c = [raw[o + q * len(labels) + j] for q in nodes]
                     ts = [start[pi[q]] + ta[q] * dur[pi[q]] for q in nodes]
                     series.append((c, ts, cuts))
@@ -399,8 +400,7 @@ class NodeMargins:
         out = self._fast(w, p)[0].copy()
         K, off = len(self.keys), self._off
         vals, times, present = out[:K], out[K: 2 * K], self._present.copy()
-        if len(self._inside_keys):
-            vals[self._inside_keys] = np.nan
+        if len(self._inside_keys):                 # NaN until a minimum is found
             for j in np.flatnonzero(out[off["f"]: off["f"] + len(self._s_id)]).tolist():
                 self._refine(out, j, vals, times, present)
         return vals, times, present
@@ -437,6 +437,11 @@ class MarginMap(Mapping):
         """The margin's value; NaN when it is absent."""
         i = self._index.get(key)
         return self._vals[i] if i is not None and self._present[i] else math.nan
+
+    @property
+    def flat(self) -> list:
+        """Every value in the order of ``NodeMargins.keys`` (``index``), NaN where absent."""
+        return [v if here else math.nan for v, here in zip(self._vals, self._present)]
 
     def __iter__(self):
         keys = self._nm.keys

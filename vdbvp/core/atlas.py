@@ -58,7 +58,12 @@ class AtlasOptions:
 
 @dataclass
 class Monitor:
-    """A scalar along the branch; a sign change of ``fn(u) - value`` is a special point."""
+    """A scalar along the branch; a sign change of ``fn(u) - value`` is a special point.
+
+    ``vector`` = (g, i) says that fn(u) is g(u)[i] for a vector function g that
+    several monitors share (one call gives all their values at a new point; the
+    atlas calls each such g once per point). ``fn`` stays what locates the point.
+    """
 
     name: str
     fn: Callable                    # u -> float
@@ -67,6 +72,7 @@ class Monitor:
     value: float = 0.0
     grace: int = 0                  # steps before its sign changes count (it starts at 0)
     source: object = None           # typed origin (a MarginKey, an output name, ...)
+    vector: tuple | None = None     # (u -> sequence of floats, index), shared
 
 
 @dataclass
@@ -261,7 +267,18 @@ class _Watch:
         self.advance(start)
 
     def _values(self, u) -> list:
-        return [float(mo.fn(u) - mo.value) for mo in self.m.monitors]
+        shared = {}                                # one call per shared vector function
+        out = []
+        for mo in self.m.monitors:
+            if mo.vector is None:
+                out.append(float(mo.fn(u) - mo.value))
+                continue
+            g, i = mo.vector
+            vals = shared.get(id(g))
+            if vals is None:
+                vals = shared[id(g)] = g(u)
+            out.append(float(vals[i]) - mo.value)
+        return out
 
     def advance(self, p: Point) -> None:
         pending, self._pending = self._pending, None

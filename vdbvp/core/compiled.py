@@ -130,6 +130,22 @@ def agrees(fast: "FastFunction", fn: ca.Function, seed: int = 0) -> bool:
                    for g, r in zip(fast(*args), ref))
 
 
+def compiled_function(fn: ca.Function, native: CompileOptions | None = None) -> "FastFunction":
+    """``fn`` on buffers: compiled when ``native.functions`` (and it checks out against
+    CasADi's values), CasADi's evaluator otherwise."""
+    if native is not None and native.functions:
+        try:
+            fast = FastFunction(fn, build_library(casadi_source([fn]), fn.name(), native))
+            if agrees(fast, fn):
+                return fast
+            reason = f"the compiled {fn.name()} differs from CasADi's"
+        except BuildError as exc:
+            reason = str(exc)
+        warn_fallback(f"compiled function {fn.name()}", reason)
+        return FastFunction(fn, fallback=reason)
+    return FastFunction(fn)
+
+
 _I64 = ctypes.c_longlong
 _PD = ctypes.POINTER(ctypes.c_double)
 
