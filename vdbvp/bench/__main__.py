@@ -112,11 +112,13 @@ def _bench(args, repeats: int) -> int:
             for c in table + sweep:
                 c.time_once()
     results = _results(args, repeats, load0, table, sweep)
+    from .report import cheapest
     from .runs import breakdown
-    best = min((c for c in table if isinstance(c, Cs1Curve) and c.run.config == "newton-compiled"),
-               key=lambda c: c.run.ms_per_step)
-    results["breakdown"] = {"config": f"{best.run.config} {best.run.ntst} x {best.run.ncol}",
-                            "ms_per_step": breakdown(best)}
+    fastest = cheapest([c.run for c in table], "vdbvp", "newton-compiled")
+    if fastest is not None:                       # its cheapest accurate mesh, by parts
+        best = next(c for c in table if c.run is fastest)
+        results["breakdown"] = {"config": f"{fastest.config} {fastest.ntst} x {fastest.ncol}",
+                                "ms_per_step": breakdown(best)}
     _print(results)
     _write(md, out, results, [c.run for c in table], [c.run for c in sweep])
     return 0

@@ -39,7 +39,9 @@ class CompileOptions:
     ``functions`` also builds each problem's own CasADi functions (residual and
     Jacobian): seconds of build per problem and mesh (cached on disk), for a
     step several times cheaper. ``-O1``: generated straight-line code builds
-    about twice as fast as at -O2 and runs as fast; -O0 runs half as fast.
+    about twice as fast as at -O2 and runs as fast; -O0 runs half as fast. The
+    build grows faster than the code: 4 s of CPU at 221 unknowns, 121 s at 1445
+    (10 s at -O0); for large meshes take ``flags=("-O0",)`` or no ``functions``.
     """
 
     functions: bool = False
@@ -52,6 +54,9 @@ class CompileOptions:
         if not self.cc or any(c in self.cc for c in " ;|&$`"):
             raise VdbvpError(f"CompileOptions: cc = {self.cc!r} must be a compiler command "
                              "name or path (no spaces or shell characters)")
+        if not all(isinstance(f, str) and f.startswith("-") for f in self.flags):
+            raise VdbvpError(f"CompileOptions: flags = {self.flags!r} must be compiler options "
+                             "such as ('-O1',)")
         if not 0 < self.timeout_s <= 24 * 3600:
             raise VdbvpError(f"CompileOptions: timeout_s = {self.timeout_s} must be in (0, 86400]")
 
