@@ -84,9 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", metavar="DIR", type=_folder,
                      help="output folder (default runs/<problem>/)")
     run.add_argument("--quiet", action="store_true", help="no progress display")
-    run.add_argument("--workers", type=_whole(1, MAX_WORKERS), default=1,
-                     help=f"processes for the type grids of a discover run (default 1, at "
-                          f"most {MAX_WORKERS})")
+    _engine_options(run)
     run.add_argument("--force", action="store_true",
                      help="replace the results of a previous run in the output folder")
     run.add_argument("--resume", action="store_true",
@@ -102,12 +100,34 @@ def build_parser() -> argparse.ArgumentParser:
                                      "write the table of the paper's claims.")
     rep.add_argument("--out", metavar="DIR", type=_folder, default="runs/reproduce",
                      help="output folder (default runs/reproduce)")
-    rep.add_argument("--workers", type=_whole(1, MAX_WORKERS), default=os.cpu_count() or 1,
-                     help=f"processes (default: the number of cores, at most {MAX_WORKERS})")
+    _engine_options(rep)
     rep.add_argument("--report", metavar="FILE.md", help="also write the report here "
                      "(the committed one is docs/reproduction.md)")
     rep.set_defaults(func=_cmd_reproduce)
     return parser
+
+
+def _engine_options(p) -> None:
+    p.add_argument("--scheduler", metavar="ADDRESS", type=_address,
+                   help="run the parallel parts on the Dask cluster of this scheduler, "
+                        "e.g. tcp://host:8786 (started with 'dask scheduler')")
+    p.add_argument("--workers", type=_whole(1, MAX_WORKERS), metavar="N",
+                   help=f"run the parallel parts on a local Dask cluster of N worker "
+                        f"processes (at most {MAX_WORKERS}); with neither option: serial")
+
+
+def _address(text: str) -> str:
+    if not text.strip() or len(text) > 500 or any(c.isspace() for c in text):
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a scheduler address "
+                                         "(e.g. tcp://host:8786)")
+    return text
+
+
+def _engine(args):
+    """The engine of --scheduler/--workers; a scheduler is reached now (before any
+    folder is made), a local cluster starts when the first tasks come."""
+    from .engine import make_engine
+    return make_engine(args.scheduler, args.workers)
 
 
 def _orbit_parser(sub) -> None:
@@ -148,24 +168,39 @@ def _cmd_reproduce(args) -> None:
     check_path(args.out)
     if args.report:
         _check_file_target(args.report, ".md", "--report")
-    res = reproduce(Path(args.out), args.workers, Path(args.report) if args.report else None)
+    with _engine(args) as engine:
+        res = reproduce(Path(args.out), args.workers or 1,
+                        Path(args.report) if args.report else None, engine=engine)
+        how = _engine_text(engine.describe())
     rows = res["claims"]
     for r in rows:
         print(f"{r['verdict']:15s} {r['claim']}: paper {r['paper']}, ours {r['ours']}")
     print(f"{len(rows)} claims; wrote {args.out}/reproduction.md in "
-          f"{res['times']['_total']:.1f} s with {args.workers} worker(s)")
+          f"{res['times']['_total']:.1f} s ({how})")
+
+
+def _engine_text(d: dict) -> str:
+    return {"serial": "serial", "dask-local": f"local Dask cluster of {d.get('workers')} "
+            "workers", "dask": f"Dask cluster at {d.get('scheduler')}"}.get(d["kind"], d["kind"])
 
 
 def _cmd_run(args) -> None:
     from .runs import run_file
-    rec = run_file(args.file, args.out, quiet=args.quiet, workers=args.workers,
-                   force=args.force, resume=args.resume)
+    with _engine(args) as engine:
+        rec = run_file(args.file, args.out, quiet=args.quiet, engine=engine,
+                       force=args.force, resume=args.resume)
     out = args.out or f"runs/{rec['problem']}"
     for o in rec.get("orbits", []):
         print(f"{o['name']:4s} {o['orbit_type']}: {{{', '.join(o['signature'])}}}  "
               + "  ".join(f"{k} {v:.10g}" for k, v in o["outputs"].items()))
+    for s in rec.get("surfaces", []):
+        print(f"surface {s['name']:6s} {s['kind']:18s} in {len(s['slices'])} slices, "
+              f"{s['points']} points")
+    if "codim2" in rec:
+        print(f"{len(rec['codim2'])} curves of codimension-two points; slices in "
+              f"{'/'.join(p['dir'] for p in rec['slices'])}")
     panels = rec.get("panel_records")
-    for panel in panels or [rec]:
+    for panel in panels or ([] if "sweep" in rec else [rec]):
         if panels:
             print(f"[{panel['problem']}]")
         _summary(panel)

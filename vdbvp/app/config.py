@@ -11,7 +11,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
+
+import numpy as np
 
 from ..core.atlas import AtlasOptions
 from ..core.collocation import Collocation
@@ -84,6 +87,14 @@ class Panel:
 
 
 @dataclass(frozen=True)
+class Sweep:
+    """The plane is run for each value of a fixed parameter (a slice each)."""
+
+    parameter: str
+    values: tuple                      # strictly increasing, inside the domain
+
+
+@dataclass(frozen=True)
 class RunConfig:
     file: str
     problem: str
@@ -99,6 +110,8 @@ class RunConfig:
     discover: DiscoverOptions | None = None
     orbits: tuple = ()
     panels: tuple = ()
+    sweep: Sweep | None = None
+    reproduce: bool = True             # false: ``vdbvp reproduce`` skips the file
     doc: Document | None = field(default=None, repr=False, compare=False)
 
     def where(self, key_path=()) -> str:
@@ -113,12 +126,47 @@ class RunConfig:
         return dataclasses.replace(self, problem=f"{self.problem}-{panel.name}",
                                    title=panel.title, fixed=dict(panel.full_fixed), panels=())
 
+    def for_slice(self, i: int) -> "RunConfig":
+        """The one-plane run of slice ``i`` of the sweep."""
+        sw = self.sweep
+        v = sw.values[i]
+        return dataclasses.replace(self, problem=f"{self.problem}-{self.slice_name(i)}",
+                                   title=f"{self.title or self.problem} ({sw.parameter} = {v:.6g})",
+                                   fixed={**self.fixed, sw.parameter: v}, sweep=None)
+
+    def slice_name(self, i: int) -> str:
+        return f"{self.sweep.parameter}-{i + 1:02d}"
+
+    @property
+    def base_dir(self) -> str:
+        """The run file's folder: where an import-path system is found."""
+        return str(Path(self.file).resolve().parent)
+
+    def portable(self) -> "RunConfig":
+        """This run without the system object and the YAML document (both are rebuilt
+        or not needed in a worker process): what a task is given."""
+        return dataclasses.replace(self, system=None, doc=None)
+
+    def resolved(self) -> "RunConfig":
+        """A portable run with its system again, resolved from the reference (once per
+        process)."""
+        if self.system is not None:
+            return self
+        return dataclasses.replace(self, system=system_of(self.system_ref, self.base_dir))
+
     @property
     def numerics(self):
         """The collocation and atlas blocks as settings and strategy objects."""
         from ..core.correctors import corrector
         from ..core.curves import Numerics
         return Numerics(self.collocation, self.atlas, corrector(self.corrector))
+
+
+@lru_cache(maxsize=8)
+def system_of(ref: str, base_dir: str) -> HybridSystem:
+    """The system a reference names, resolved once per process (worker processes
+    resolve it from the reference: a CasADi object is never sent)."""
+    return resolve(ref, base_dir=base_dir)
 
 
 # --------------------------------------------------------------------- loading
@@ -188,9 +236,10 @@ class _Builder:
         common = dict(file=self.doc.file, problem=problem, title=d.get("title", ""),
                       system_ref=self.ref, system=self.system, doc=self.doc,
                       collocation=self.collocation(), atlas=self.atlas(),
-                      corrector=d.get("atlas", {}).get("corrector", "ipopt"))
+                      corrector=d.get("atlas", {}).get("corrector", "ipopt"),
+                      reproduce=d.get("reproduce", True))
         if "orbits" in d:
-            for key in ("fixed", "plane", "branches", "discover", "panels"):
+            for key in ("fixed", "plane", "branches", "discover", "panels", "sweep"):
                 if key in d:
                     self.fail((key,), f"a run with 'orbits' gives each orbit's parameters; "
                               f"remove {key!r} (or the orbits)")
@@ -204,13 +253,53 @@ class _Builder:
         fixed = self.params(("fixed",), d["fixed"])
         plane = self.plane()
         panels = self.panels(problem, fixed, plane)
+        sweep = self.sweep(problem, fixed, plane)
         if not panels:
-            self.free_and_fixed(fixed, plane, ("fixed",))
+            swept = {sweep.parameter: sweep.values[0]} if sweep else {}
+            self.free_and_fixed({**fixed, **swept}, plane, ("fixed",))
         for i, p in enumerate(panels):
             self.free_and_fixed(p.full_fixed, plane, ("panels", i, "fixed"))
-        return RunConfig(**common, fixed=fixed, plane=plane, panels=panels,
+        return RunConfig(**common, fixed=fixed, plane=plane, panels=panels, sweep=sweep,
                          branches=self.branches(plane),
                          discover=self.discover_options(plane))
+
+    def sweep(self, problem: str, fixed: dict, plane: Plane) -> Sweep | None:
+        raw = self.data.get("sweep")
+        if raw is None:
+            return None
+        for key, why in (("panels", "panels and a sweep do not mix; make the panels "
+                          "separate runs"), ("branches", "a sweep runs a discover plane for "
+                                         "each value; use discover instead of branches")):
+            if key in self.data:
+                self.fail(("sweep",), why)
+        if "discover" not in self.data:
+            self.fail(("sweep",), "a sweep runs a discover plane for each value; add a "
+                      "discover block")
+        (name, spec), = raw.items()             # the schema allows exactly one parameter
+        at = ("sweep", name)
+        if name in plane.names:
+            rest = [n for n in self.vars if n not in plane.names]
+            self.fail(at, f"{name} is a parameter of the plane; sweep a parameter that is "
+                      f"fixed in the plane ({', '.join(rest)})")
+        if name in fixed:
+            self.fail(("fixed", name), f"{name} is swept; remove it from fixed")
+        values = self.sweep_values(at, name, spec)
+        self.name(at, f"{problem}-{name}-{len(values):02d}", "problem-slice name")
+        return Sweep(name, values)
+
+    def sweep_values(self, at, name: str, spec) -> tuple:
+        if isinstance(spec, list):
+            values = [self.param(at + (i,), name, v) for i, v in enumerate(spec)]
+        else:
+            lo, hi = (self.number(at + (k,), spec[k]) for k in ("from", "to"))
+            values = []
+            for v in np.linspace(lo, hi, int(spec["num"])).tolist():
+                values.append(self.param(at, name, v))
+        if any(b <= a for a, b in zip(values, values[1:])):
+            self.fail(at, f"the values of {name} must increase strictly (after whole periods "
+                      f"are dropped): {', '.join(f'{v:g}' for v in values[:8])}"
+                      + (" ..." if len(values) > 8 else ""))
+        return tuple(values)
 
     def collocation(self) -> Collocation:
         raw = dict(self.data.get("collocation", {}))

@@ -8,7 +8,14 @@
    add the condition and continue the curve both ways
    (:func:`~vdbvp.core.curves.continue_curve`). A walk that finds nothing is
    recorded as a failure; then the other end is tried.
-3. Where a segment of a curve's orbit vanished, switch signature and go on.
+   Brackets are walked in rounds, the walks of a round in parallel (an
+   :class:`~vdbvp.app.engine.Engine`): a round takes, in bracket order, the
+   first uncrossed bracket between each pair of connected regions of the grid
+   (two different curves rarely separate the same two regions). Its curves are
+   then kept in bracket order, duplicates dropped, and the next round takes
+   what they left uncrossed; so the result does not depend on the engine.
+3. Where a segment of a curve's orbit vanished, switch signature and go on
+   (inside the walk's task).
 4. Completeness, both ways: on a finer verification grid every type change
    must be crossed by a computed curve, and every curve must separate two
    different orbits (checked by simulating on both sides at sample points;
@@ -18,8 +25,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
@@ -28,7 +33,9 @@ from ..core.curves import (Curve, CurveKind, CurveSpec, Failure, continue_curve,
 from ..core.results import LocateStatus, PointKind, SpecialPoint
 from ..core.simulate import SimOptions, periodic_orbit
 from ..errors import VdbvpError
-from ..systems import resolve
+from .config import system_of
+from .curvedata import CurveData, curve_data
+from .engine import SerialEngine
 
 FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.2, substeps=6)
 PREFIX = {CurveKind.CROSSING_SLIDING: "cs", CurveKind.SWITCHING_SLIDING: "ss",
@@ -37,11 +44,6 @@ PREFIX = {CurveKind.CROSSING_SLIDING: "cs", CurveKind.SWITCHING_SLIDING: "ss",
 
 
 # ------------------------------------------------------------------ grids
-@lru_cache(maxsize=8)
-def _system(ref, base_dir):
-    return resolve(ref, base_dir=base_dir)
-
-
 def classify(system, params: dict, drift: str | None = None) -> tuple:
     """(type, error): the orbit type at a point, or the drift direction when ``drift``
     names a mean output; ("?", message) when the simulation fails."""
@@ -57,7 +59,7 @@ def classify(system, params: dict, drift: str | None = None) -> tuple:
 
 def _row(args):
     (ref, base_dir), fixed, xn, yn, xs, y, drift = args
-    system = _system(ref, base_dir) if isinstance(ref, str) else ref
+    system = system_of(ref, base_dir) if isinstance(ref, str) else ref
     return [classify(system, dict(fixed, **{xn: float(x), yn: float(y)}), drift) for x in xs]
 
 
@@ -71,34 +73,20 @@ class TypeGrid:
     errors: dict = field(default_factory=dict)     # (i, j) -> message of a "?" cell
 
 
-def type_grid(system_ref, fixed: dict, plane, nx: int, ny: int, workers: int = 1,
+def type_grid(system_ref, fixed: dict, plane, nx: int, ny: int, engine=None,
               drift: str | None = None, base_dir: str | None = None) -> TypeGrid:
-    """``system_ref``: a HybridSystem, or a reference that worker processes resolve
-    (with ``base_dir`` on the import path: the run file's folder)."""
+    """``system_ref``: a HybridSystem (serial engine only), or a reference that worker
+    processes resolve (with ``base_dir`` on the import path: the run file's folder).
+    A row of the grid is a task of ``engine`` (default: serial)."""
     ax, ay = plane.x, plane.y
     xs = ax.min + (np.arange(nx) + 0.5) * (ax.max - ax.min) / nx
     ys = ay.min + (np.arange(ny) + 0.5) * (ay.max - ay.min) / ny
     jobs = [((system_ref, base_dir), fixed, ax.name, ay.name, xs, y, drift) for y in ys]
-    rows = _map(_row, jobs, workers)
+    names = [f"type grid {nx}x{ny}, row {j + 1} ({ay.name} = {y:.6g})" for j, y in enumerate(ys)]
+    rows = (engine or SerialEngine()).map(_row, jobs, names=names)
     T = np.array([[t for t, _ in row] for row in rows], dtype=object)
     errors = {(i, j): e for j, row in enumerate(rows) for i, (t, e) in enumerate(row) if t == "?"}
     return TypeGrid(xs, ys, T, errors)
-
-
-def _map(fn, jobs: list, workers: int) -> list:
-    """fn over jobs in order, in worker processes; Ctrl-C stops them at once."""
-    if workers <= 1 or len(jobs) <= 1:
-        return [fn(j) for j in jobs]
-    from concurrent.futures import ProcessPoolExecutor
-    pool = ProcessPoolExecutor(min(workers, len(jobs)))
-    try:
-        return list(pool.map(fn, jobs))
-    except KeyboardInterrupt:
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()            # a row takes seconds: do not wait for it
-        raise
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)
 
 
 @dataclass(frozen=True)
@@ -109,9 +97,18 @@ class Bracket:
     type_a: str
     type_b: str
 
+    ij_a: tuple = ()                   # grid cells (i, j) of the two ends
+    ij_b: tuple = ()
+
     def as_dict(self) -> dict:
         return {"from": list(map(float, self.a)), "to": list(map(float, self.b)),
                 "types": [self.type_a, self.type_b]}
+
+    def region_a(self, labels) -> int:
+        return int(labels[self.ij_a[1], self.ij_a[0]])
+
+    def region_b(self, labels) -> int:
+        return int(labels[self.ij_b[1], self.ij_b[0]])
 
 
 def brackets(grid: TypeGrid, periodic_x: bool, unknown: bool = False) -> list:
@@ -128,7 +125,7 @@ def brackets(grid: TypeGrid, periodic_x: bool, unknown: bool = False) -> list:
                 a, b = T[j, i], T[j2, i2]
                 if a != b and (("?" in (a, b)) == unknown):
                     out.append(Bracket((grid.xs[i], grid.ys[j]), (grid.xs[i2], grid.ys[j2]),
-                                       axis, a, b))
+                                       axis, a, b, (i, j), (i2, j2)))
     return out
 
 
@@ -194,7 +191,7 @@ class Discovery:
             "separation": {n: s.as_dict() for n, s in self.separation.items()}}
 
 
-class _Plane:
+class PlaneGeometry:
     """The run's plane with what discovery needs to measure and name curves in it."""
 
     def __init__(self, plane, system):
@@ -235,26 +232,38 @@ class _Plane:
                    for c in curves)
 
 
-def discover(cfg, progress=None, workers: int = 1, on_result=None, done=None) -> Discovery:
+def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Discovery:
     """Find every curve of the run's plane (a RunConfig with ``discover``); see the
-    module docstring. ``done``: curves a resumed run had finished, {name: (x, y)}."""
-    d, system, plane = cfg.discover, cfg.system, _Plane(cfg.plane, cfg.system)
-    grids = dict(system_ref=cfg.system_ref, fixed=cfg.fixed, plane=cfg.plane, workers=workers,
-                 drift=_drift_output(system) if d.kind == "zero_drift" else None,
-                 base_dir=str(Path(cfg.file).resolve().parent))
-    drift = grids["drift"]
+    module docstring. Grid rows and walks are tasks of ``engine`` (default: serial);
+    ``on_result(CurveData)`` is called for each curve kept, ``progress()`` after each
+    task. ``done``: curves a resumed run had finished, {name: (x, y)}."""
+    engine = engine or SerialEngine()
+    d, plane = cfg.discover, PlaneGeometry(cfg.plane, cfg.system)
+    drift = _drift_output(cfg.system) if d.kind == "zero_drift" else None
+    tick = (lambda *_: progress()) if progress else None  # noqa: E731
+    grids = dict(system_ref=cfg.system_ref, fixed=cfg.fixed, plane=cfg.plane, engine=engine,
+                 drift=drift, base_dir=cfg.base_dir)
     grid = type_grid(nx=d.grid[0], ny=d.grid[1], **grids)
-    check = (lambda c: check_separation(c, system, cfg.fixed, plane, drift))  # noqa: E731
-    state = _State(plane, d.names, on_result, check)
+    state = _State(plane, d.names, on_result)
     for name, xy in (done or {}).items():
         state.used.add(name)
         state.xys.append(xy)
-    for br in brackets(grid, plane.period_x is not None):
-        if not crossed(state.xys, br, plane.period_x):
-            _bracket(cfg, plane, br, drift, state, progress)
+    periodic = plane.period_x is not None
+    todo = brackets(grid, periodic)
+    regions_of = _region_labels(grid, periodic)
+    job = cfg.portable()
+    while True:
+        todo = [b for b in todo if not crossed(state.xys, b, plane.period_x)]
+        batch = _round(todo, regions_of)
+        if not batch:
+            break
+        todo = [b for b in todo if b not in batch]
+        names = [f"walk across {b.type_a}|{b.type_b} at ({plane.xn}, {plane.yn}) = "
+                 f"({b.a[0]:.4g}, {b.a[1]:.4g})" for b in batch]
+        for res in engine.map(walk_bracket, [Walk(job, b, drift) for b in batch], names, tick):
+            state.take(res)
     fine = d.verify or (2 * d.grid[0], 2 * d.grid[1])
     verify = type_grid(nx=fine[0], ny=fine[1], **grids)
-    periodic = plane.period_x is not None
     missing = [b for b in brackets(verify, periodic) if not crossed(state.xys, b, plane.period_x)]
     missing += brackets(verify, periodic, unknown=True)
     unclassified = [(verify.xs[i], verify.ys[j], e) for (i, j), e in verify.errors.items()]
@@ -268,13 +277,75 @@ def _drift_output(system) -> str:
     return default_output(system)
 
 
+def _region_labels(grid: TypeGrid, periodic_x: bool) -> np.ndarray:
+    """Connected regions of equal type on the grid, labelled 0, 1, ... (a region cut by
+    the wrap of a periodic x is one region)."""
+    from scipy import ndimage
+    T = grid.types
+    labels = -np.ones(T.shape, dtype=int)
+    n = 0
+    for typ in sorted(set(T.ravel())):
+        lab, k = ndimage.label(T == typ)
+        labels[lab > 0] = lab[lab > 0] - 1 + n
+        n += k
+    if periodic_x:                                   # join across x = min | x = max
+        parent = list(range(n))
+
+        def root(a):
+            while parent[a] != a:
+                a = parent[a]
+            return a
+        for j in range(T.shape[0]):
+            if T[j, 0] == T[j, -1]:
+                a, b = root(labels[j, 0]), root(labels[j, -1])
+                parent[max(a, b)] = min(a, b)
+        labels = np.vectorize(root)(labels)
+    return labels
+
+
+def _round(todo: list, regions_of: np.ndarray) -> list:
+    """The brackets of one round: in order, the first between each pair of regions."""
+    seen, out = set(), []
+    for b in todo:
+        pair = frozenset((b.region_a(regions_of), b.region_b(regions_of)))
+        if pair not in seen:
+            seen.add(pair)
+            out.append(b)
+    return out
+
+
+@dataclass(frozen=True)
+class Walk:
+    """A walk's task: the run (portable), its bracket, the drift output (zero drift)."""
+
+    cfg: object
+    bracket: Bracket
+    drift: str | None
+
+
+@dataclass
+class Found:
+    """A curve a walk found, as data, with what discovery judges it by."""
+
+    data: CurveData
+    xy: tuple                  # in the plane as found
+    xy_kept: tuple             # after the separation check trimmed its ends
+    separation: Separation
+
+
+@dataclass
+class WalkResult:
+    found: list                # the walk's curve, then its continuations (signature switch)
+    failures: list
+    tried: int
+
+
 @dataclass
 class _State:
-    plane: _Plane
+    plane: PlaneGeometry
     names: dict
     on_result: object
-    check: object
-    curves: list = field(default_factory=list)
+    curves: list = field(default_factory=list)       # CurveData, in the order kept
     xys: list = field(default_factory=list)
     failures: list = field(default_factory=list)
     separation: dict = field(default_factory=dict)
@@ -282,17 +353,26 @@ class _State:
     counters: dict = field(default_factory=dict)
     tried: int = 0
 
-    def add(self, curve: Curve) -> bool:
-        xy = self.plane.xy(curve)
-        if self.plane.duplicate(xy, self.xys):
+    def take(self, res: WalkResult) -> None:
+        """A walk's result: its curve unless found before, then its continuations."""
+        self.tried += res.tried
+        self.failures += res.failures
+        if res.found and self.add(res.found[0]):
+            first = self.curves[-1].name
+            for f in res.found[1:]:
+                self.add(f, switched_from=first)
+
+    def add(self, f: Found, switched_from: str | None = None) -> bool:
+        if self.plane.duplicate(f.xy, self.xys):
             return False                      # found twice: the first copy stays
-        curve.name = self._name(xy, PREFIX.get(curve.kind, "c"))
-        self.used.add(curve.name)
-        self.separation[curve.name] = self.check(curve)     # may trim the curve's ends
-        self.curves.append(curve)
-        self.xys.append(self.plane.xy(curve))
+        name = self._name(f.xy, PREFIX.get(f.data.kind, "c"))
+        data = f.data.renamed(name, switched_from)
+        self.used.add(name)
+        self.separation[name] = f.separation
+        self.curves.append(data)
+        self.xys.append(f.xy_kept)
         if self.on_result:
-            self.on_result(curve)
+            self.on_result(data)
         return True
 
     def _name(self, xy, prefix: str) -> str:
@@ -308,18 +388,21 @@ class _State:
                 return name
 
 
-def _bracket(cfg, plane: _Plane, br: Bracket, drift, state: _State, progress) -> None:
-    """Walk across one bracket (from the simpler orbit first) and keep what it finds."""
+def walk_bracket(job: Walk) -> WalkResult:
+    """A task: walk across one bracket (from the simpler orbit first), then continue
+    its curve past vanished segments; every curve checked and turned into data."""
+    cfg = job.cfg.resolved()
+    plane, br, drift, system = PlaneGeometry(cfg.plane, cfg.system), job.bracket, job.drift, cfg.system
     lo, hi = (br.a[0], br.b[0]) if br.axis == "x" else (br.a[1], br.b[1])
     pad = 0.05 * (hi - lo)
     walks = [(br.a, 1, br.type_a), (br.b, -1, br.type_b)]
-    system, numerics = cfg.system, cfg.numerics
     if drift is None:
         # from the simpler orbit: on the other side the extra segment is the one that
         # vanishes on the curve, a degenerate place to continue from
         walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
+    failures, tried = [], 0
     for (sx, sy), direction, _ in walks:
-        state.tried += 1
+        tried += 1
         spec = CurveSpec(start=dict(cfg.fixed, **{plane.xn: float(sx), plane.yn: float(sy)}),
                          plane=(plane.xn, plane.yn), locate=plane.xn if br.axis == "x" else plane.yn,
                          direction=direction,
@@ -327,24 +410,29 @@ def _bracket(cfg, plane: _Plane, br: Bracket, drift, state: _State, progress) ->
                          boxes=plane.bounds, locate_box=(lo - pad, hi + pad), output=drift,
                          max_steps=cfg.discover.max_steps or 600)
         try:
-            curve = continue_curve(system, spec, numerics, progress)
+            curve = continue_curve(system, spec, cfg.numerics)
         except VdbvpError as exc:
-            state.failures.append(Failure(f"walk across {br.type_a}|{br.type_b}",
-                                          {plane.xn: float(sx), plane.yn: float(sy)}, str(exc)))
+            failures.append(Failure(f"walk across {br.type_a}|{br.type_b}",
+                                    {plane.xn: float(sx), plane.yn: float(sy)}, str(exc)))
             continue
-        curve.found_between = (br.type_a, br.type_b)
-        if state.add(curve):
-            for nxt in switch_at_vanishing(curve, numerics, progress):
-                if isinstance(nxt, Failure):
-                    state.failures.append(nxt)
-                else:
-                    nxt.found_between = ("C2", "C2")
-                    state.add(nxt)
-        return
+        found = [_found(curve, cfg, plane, drift)]
+        for nxt in switch_at_vanishing(curve, cfg.numerics):
+            if isinstance(nxt, Failure):
+                failures.append(nxt)
+            else:
+                found.append(_found(nxt, cfg, plane, drift))
+        return WalkResult(found, failures, tried)
+    return WalkResult([], failures, tried)
+
+
+def _found(curve: Curve, cfg, plane: PlaneGeometry, drift) -> Found:
+    xy = plane.xy(curve)
+    sep = check_separation(curve, cfg.system, cfg.fixed, plane, drift)   # may trim the ends
+    return Found(curve_data(curve), xy, plane.xy(curve), sep)
 
 
 # ------------------------------------------------------- separation (check 2)
-def check_separation(curve: Curve, system, fixed: dict, plane: _Plane, drift,
+def check_separation(curve: Curve, system, fixed: dict, plane: PlaneGeometry, drift,
                      samples: int = 8, delta: float = 3e-3) -> Separation:
     """Classify both sides of the curve at sample points (offset ``delta`` of the box
     along the normal); trim an end whose samples do not separate two orbit types."""
@@ -364,7 +452,7 @@ def check_separation(curve: Curve, system, fixed: dict, plane: _Plane, drift,
     return sep
 
 
-def _separates(curve, system, fixed, plane: _Plane, drift, x, y, k, delta, sep) -> bool:
+def _separates(curve, system, fixed, plane: PlaneGeometry, drift, x, y, k, delta, sep) -> bool:
     dx = np.array([x[k + 1] - x[k - 1], y[k + 1] - y[k - 1]]) / [plane.wx, plane.wy]
     if plane.period_x and abs(x[k + 1] - x[k - 1]) > plane.period_x / 2:
         return True                      # across the wrap: no normal here, not judged

@@ -174,3 +174,109 @@ def _regions(ax, d: dict) -> None:
                 r["type"], r["type"].replace("other: ", "").replace("-", "\n"))
             ax.text(r["x"], r["y"], label,
                     ha="center", va="center", fontsize=11, color="0.25", zorder=1)
+
+
+# ------------------------------------------------------------------ sweeps
+AXIS_NAMES = {"phi": "φ", "eps": "ε", "alpha": "α"}
+
+
+def _pieces(x, period):
+    """Index runs of a curve, cut where a periodic x wraps."""
+    if not period or len(x) < 2:
+        return [np.arange(len(x))]
+    cuts = np.where(np.abs(np.diff(x)) > 0.5 * period)[0] + 1
+    return np.split(np.arange(len(x)), cuts)
+
+
+def plot_sweep(cfg, per_slice: list, surfaces: list, chains: list, path, path_3d) -> None:
+    """The curves of all slices in one plane, coloured by the swept value, and a
+    3-D view (x, y, swept value): the curves, each surface as a light mesh, the
+    codimension-two curves in black."""
+    from matplotlib import cm
+    from matplotlib.colors import Normalize
+    xn, yn = cfg.plane.names
+    sw = cfg.sweep
+    var_x = next(v for v in cfg.system.parameters if v.name == xn)
+    period = getattr(var_x.domain, "period", None)
+    norm = Normalize(min(sw.values), max(sw.values))
+    cmap = plt.get_cmap("viridis")
+    label = {n: AXIS_NAMES.get(n, n) for n in (xn, yn, sw.parameter)}
+    title = f"{cfg.title or cfg.problem}: {len(sw.values)} slices in {label[sw.parameter]}"
+
+    fig, ax = plt.subplots(figsize=(8.5, 5.6))
+    fig3 = plt.figure(figsize=(9, 7))
+    ax3 = fig3.add_subplot(projection="3d")
+    for i, curves in enumerate(per_slice):
+        z = sw.values[i]
+        for c in curves:
+            x, y = c.xy(xn, yn)
+            for idx in _pieces(x, period):
+                ax.plot(x[idx], y[idx], color=cmap(norm(z)), lw=1.1)
+                ax3.plot(x[idx], y[idx], np.full(len(idx), z), color=cmap(norm(z)), lw=0.9,
+                          axlim_clip=True)
+    for chain in chains:
+        x = np.array([p.params[xn] for p in chain])
+        y = np.array([p.params[yn] for p in chain])
+        z = np.array([sw.values[p.slice] for p in chain])
+        ax.plot(x, y, "k.", ms=3.5)
+        for idx in _pieces(x, period):
+            ax3.plot(x[idx], y[idx], z[idx], "k.-", lw=1.6, ms=3, axlim_clip=True)
+    for s in surfaces:
+        _surface_mesh(ax3, s, xn, yn, sw.values, period)
+    for a in (ax, ax3):
+        if period:
+            _angle_ticks(a, cfg.plane.x.min, cfg.plane.x.max)
+        a.set_xlim(cfg.plane.x.min, cfg.plane.x.max)
+        a.set_ylim(cfg.plane.y.min, cfg.plane.y.max)
+        a.set_xlabel(label[xn])
+        a.set_ylabel(label[yn])
+    ax3.set_zlabel(label[sw.parameter])
+    ax3.set_zlim(min(sw.values), max(sw.values))
+    ax3.view_init(elev=22, azim=-62)
+    ax.grid(alpha=0.3)
+    ax.set_title(title + " (black: codimension-two points)", fontsize=10)
+    ax3.set_title(title + " (black: codimension-two curves)", fontsize=10)
+    sm = cm.ScalarMappable(norm=norm, cmap=cmap)
+    fig.colorbar(sm, ax=ax, label=label[sw.parameter])
+    fig3.colorbar(sm, ax=ax3, label=label[sw.parameter], shrink=0.6, pad=0.1)
+    for f, p in ((fig, path), (fig3, path_3d)):
+        f.tight_layout()
+        with atomic_path(p) as tmp:
+            f.savefig(tmp, dpi=110, format="png")
+        plt.close(f)
+
+
+def _angle_ticks(ax, lo: float, hi: float) -> None:
+    """Multiples of pi/2 as ticks, where the axis shows at least three of them."""
+    k = np.arange(np.ceil(lo / (np.pi / 2) - 1e-9), np.floor(hi / (np.pi / 2) + 1e-9) + 1)
+    if len(k) < 3:
+        return
+    names = {0: "0", 1: "π/2", 2: "π", 3: "3π/2", 4: "2π"}
+    ax.set_xticks(k * np.pi / 2)
+    ax.set_xticklabels([names.get(int(i), f"{int(i)}π/2") for i in k])
+
+
+def _surface_mesh(ax3, surface, xn, yn, values, period, m: int = 40) -> None:
+    """A surface between its curves of consecutive slices, each curve resampled at
+    ``m`` points by arclength (turned to run like its neighbour); a curve that
+    wraps around a periodic x is left as lines."""
+    prev, strips = None, []
+    for i, rows in surface.parts:
+        x = np.array([r[xn] for r in rows])
+        y = np.array([r[yn] for r in rows])
+        if len(x) < 2 or (period and np.any(np.abs(np.diff(x)) > 0.5 * period)):
+            prev = None
+            continue
+        s = np.concatenate([[0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+        t = np.linspace(0, s[-1], m)
+        cur = (np.interp(t, s, x), np.interp(t, s, y), np.full(m, values[i]), i)
+        if prev is not None and prev[3] == i - 1:
+            if np.hypot(*(np.array(prev[:2])[:, 0] - np.array(cur[:2])[:, -1])) < \
+                    np.hypot(*(np.array(prev[:2])[:, 0] - np.array(cur[:2])[:, 0])):
+                cur = (cur[0][::-1], cur[1][::-1], cur[2], i)
+            strips.append((prev, cur))
+        prev = cur
+    for a, b in strips:
+        X, Y, Z = (np.vstack([a[k], b[k]]) for k in range(3))
+        ax3.plot_surface(X, Y, Z, color="0.55", alpha=0.25, linewidth=0, shade=False,
+                         axlim_clip=True)

@@ -5,7 +5,14 @@ end) names a system, the fixed parameters, a parameter plane and either seeded
 ``branches`` (each a :class:`~vdbvp.core.curves.CurveSpec`, continued by
 :func:`~vdbvp.core.curves.continue_curve`), ``discover`` (automatic, see
 :mod:`vdbvp.app.discover`) or ``orbits`` (figures of single orbits); ``panels``
-repeat a plane for several fixed values.
+repeat a plane for several fixed values, a ``sweep`` repeats a discover plane
+for each value of one fixed parameter and joins the slices into surfaces
+(:mod:`vdbvp.app.surfaces`).
+
+The parallel parts (type-grid rows and walks of a discover plane, panels,
+sweep slices) are tasks of an :class:`~vdbvp.app.engine.Engine`: serial, or
+Dask. Tasks return data (:class:`~vdbvp.app.curvedata.CurveData`); only this
+process writes files, so the results do not depend on the engine.
 
 The output folder is checked and locked before any work
 (:class:`~vdbvp.app.outdir.OutputFolder`); run.json carries ``status``
@@ -19,6 +26,7 @@ from __future__ import annotations
 import csv
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -27,8 +35,10 @@ from ..core.curves import CurveKind, CurveSpec, continue_curve
 from ..core.simulate import periodic_orbit
 from ..errors import VdbvpError
 from .config import RunConfig, load_run
-from .outdir import OutputFolder, check_path
-from .outputs import append_h5, branch_record, csv_text, rows_of, special_records
+from .curvedata import CurveData, append_h5_image, curve_data
+from .engine import Engine, SerialEngine
+from .outdir import OutputFolder, check_path, remove_results
+from .outputs import csv_text
 from .provenance import versions
 
 
@@ -49,22 +59,27 @@ def plane_bounds(cfg: RunConfig) -> dict:
     return {ax.name: (ax.min, ax.max) for ax in (cfg.plane.x, cfg.plane.y)}
 
 
-def run_file(path, out_dir=None, quiet: bool = False, workers: int = 1, force: bool = False,
-             resume: bool = False) -> dict:
-    """Run a file into ``out_dir`` (default ``runs/<problem>``); see the module docstring."""
+def run_file(path, out_dir=None, quiet: bool = False, engine: Engine | None = None,
+             force: bool = False, resume: bool = False) -> dict:
+    """Run a file into ``out_dir`` (default ``runs/<problem>``); see the module docstring.
+    ``engine`` runs the parallel parts (default: serial); the caller closes it."""
     cfg = load_run(path)
     out = check_path(out_dir if out_dir is not None else Path("runs") / cfg.problem)
+    engine = engine or SerialEngine()
     with OutputFolder.open(out, force=force, resume=resume) as folder:
         if cfg.orbits:
-            return _run_orbits(cfg, folder)
+            return _run_orbits(cfg, folder, engine)
         if cfg.panels:
-            return _run_panels(cfg, folder, quiet, workers)
-        return _run_plane(cfg, folder, quiet, workers)
+            return _run_panels(cfg, folder, quiet, engine)
+        if cfg.sweep:
+            return _run_sweep(cfg, folder, quiet, engine)
+        return _run_plane(cfg, folder, quiet, engine)
 
 
-def _header(cfg: RunConfig) -> dict:
+def _header(cfg: RunConfig, engine: Engine) -> dict:
     return {"problem": cfg.problem, "title": cfg.title, "file": cfg.file,
-            "system": cfg.system_ref, "versions": versions(), "status": "running"}
+            "system": cfg.system_ref, "versions": versions(), "engine": engine.describe(),
+            "status": "running"}
 
 
 def _guarded(folder: OutputFolder, record: dict, work):
@@ -85,37 +100,235 @@ def _status(folder: OutputFolder, record: dict, status: str, **fields) -> None:
     folder.write_json("run", record)
 
 
-def _run_panels(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int) -> dict:
+# ------------------------------------------------------- a plane as a task
+@dataclass(frozen=True)
+class PlaneJob:
+    """A plane to compute in a worker: the run (portable) and the curves it already
+    has ({name: (x, y)}, from a resumed run)."""
+
+    cfg: RunConfig
+    done: dict
+
+
+@dataclass
+class PlaneResult:
+    curves: list                 # CurveData, in the order found
+    discovery: object            # a Discovery, or None for seeded branches
+    seconds: float
+
+
+def plane_task(job: PlaneJob) -> PlaneResult:
+    """A task: every curve of a plane (its own grids and walks serial), as data."""
+    cfg = job.cfg.resolved()
     t0 = time.perf_counter()
-    record = {**_header(cfg), "panels": [{"name": p.name, "dir": p.name, "fixed": p.full_fixed}
-                                         for p in cfg.panels]}
+    if cfg.discover:
+        from .discover import discover
+        found = discover(cfg, done=job.done)
+        return PlaneResult(found.curves, found, time.perf_counter() - t0)
+    curves = [_seeded(cfg, br) for br in cfg.branches if br.name not in job.done]
+    return PlaneResult(curves, None, time.perf_counter() - t0)
+
+
+def _seeded(cfg: RunConfig, br, progress=None) -> CurveData:
+    curve = continue_curve(cfg.system, branch_spec(cfg, br), cfg.numerics, progress)
+    curve.name, curve.label_at = br.name, br.label_at
+    return curve_data(curve)
+
+
+def _finish_plane(cfg: RunConfig, rec: "_Recorder", result: PlaneResult, **fields) -> dict:
+    """Write a computed plane: its curves, discovery record, figure; status complete."""
+    for c in result.curves:
+        rec.add(c)
+    if result.discovery is not None:
+        rec.record["discovery"] = result.discovery.record()
+        rec.order(list(cfg.discover.names))
+    rec.record.update(fields, task_time=result.seconds)
+    _plot_plane(cfg, rec)
+    rec.write("complete")
+    return rec.record
+
+
+def _plot_plane(cfg: RunConfig, rec: "_Recorder") -> None:
+    from .plot import plot_plane
+    plot_plane(rec.record, rec.folder.path, rec.folder.file(cfg.problem, ".png"))
+    rec.record["figure"] = f"{cfg.problem}.png"
+
+
+def _run_panels(cfg: RunConfig, folder: OutputFolder, quiet: bool, engine: Engine) -> dict:
+    """The panels are tasks of the engine; each is written here as it arrives."""
+    t0 = time.perf_counter()
+    record = {**_header(cfg, engine), "panels": [{"name": p.name, "dir": p.name,
+                                                  "fixed": p.full_fixed} for p in cfg.panels]}
     _status(folder, record, "running")
+    bar = _progress(quiet)
 
     def work():
-        records = []
-        for p in cfg.panels:
-            sub = folder.sub(p.name)
-            prev = sub.previous or {}
-            if prev.get("status") == "complete" and folder.previous:   # resumed: keep it
-                records.append(prev)
-                continue
-            records.append(_run_plane(cfg.for_panel(p), sub, quiet, workers))
+        cfgs = [cfg.for_panel(p) for p in cfg.panels]
+        subs = [folder.sub(p.name) for p in cfg.panels]
+        records = [None] * len(cfgs)
+        todo = []
+        for i, sub in enumerate(subs):
+            if (sub.previous or {}).get("status") == "complete" and folder.previous:
+                records[i] = sub.previous                   # resumed: keep it
+            else:
+                todo.append((i, _Recorder(cfgs[i], sub, engine)))
+
+        def arrived(k, result):
+            i, rec = todo[k]
+            records[i] = _finish_plane(cfgs[i], rec, result)
+            bar.update()
+        engine.map(plane_task, [PlaneJob(cfgs[i].portable(), rec.done) for i, rec in todo],
+                   [f"panel {cfg.panels[i].name}" for i, _ in todo], arrived)
         from .plot import plot_panels
-        plot_panels(records, [folder.path / p.name for p in cfg.panels],
-                    folder.file(cfg.problem, ".png"), cfg.title or cfg.problem)
+        plot_panels(records, [s.path for s in subs], folder.file(cfg.problem, ".png"),
+                    cfg.title or cfg.problem)
         return records
-    records = _guarded(folder, record, work)
+    try:
+        records = _guarded(folder, record, work)
+    finally:
+        bar.close()
     record.update(figure=f"{cfg.problem}.png", wall_time=time.perf_counter() - t0)
     _status(folder, record, "complete")
     return {**record, "panel_records": records}
 
 
-def _run_orbits(cfg: RunConfig, folder: OutputFolder) -> dict:
+# ------------------------------------------------------------------ sweeps
+def _run_sweep(cfg: RunConfig, folder: OutputFolder, quiet: bool, engine: Engine) -> dict:
+    """A discover plane per swept value (a slice, a task of the engine), written in
+    order as the slices arrive, then joined into surfaces (see vdbvp.app.surfaces)."""
+    t0 = time.perf_counter()
+    sw = cfg.sweep
+    slices = [cfg.for_slice(i) for i in range(len(sw.values))]
+    record = {**_header(cfg, engine), "sweep": {"parameter": sw.parameter,
+                                                "values": list(sw.values)},
+              "plane": {a: {"name": ax.name, "min": ax.min, "max": ax.max}
+                        for a, ax in (("x", cfg.plane.x), ("y", cfg.plane.y))},
+              "fixed": dict(cfg.fixed),
+              "slices": [{"name": cfg.slice_name(i), "dir": cfg.slice_name(i), "value": v}
+                         for i, v in enumerate(sw.values)]}
+    _status(folder, record, "running")
+    bar = _progress(quiet)
+
+    def work():
+        writer = _SliceWriter(cfg, folder, slices, engine)
+        todo = list(range(writer.next, len(slices)))
+
+        def arrived(k, result):
+            writer.arrived(todo[k], result)
+            bar.update()
+        engine.map(plane_task, [PlaneJob(slices[i].portable(), {}) for i in todo],
+                   [f"slice {cfg.slice_name(i)} ({sw.parameter} = {sw.values[i]:.6g})"
+                    for i in todo], arrived)
+        record.update(_join_sweep(cfg, folder))
+    try:
+        _guarded(folder, record, work)
+    finally:
+        bar.close()
+    record["wall_time"] = time.perf_counter() - t0
+    _status(folder, record, "complete")
+    return record
+
+
+class _SliceWriter:
+    """Writes the slices in order as they arrive (any order), each slice's curves
+    named after the previous slice's (surfaces.match_names); a resumed sweep keeps
+    its complete first slices."""
+
+    def __init__(self, cfg: RunConfig, folder: OutputFolder, slices: list, engine: Engine):
+        from .discover import PlaneGeometry
+        self.cfg, self.folder, self.slices, self.engine = cfg, folder, slices, engine
+        self.geometry = PlaneGeometry(cfg.plane, cfg.system)
+        self.used, self.previous, self.pending, self.next = set(), [], {}, 0
+        while self.next < len(slices) and self._complete(self.next):
+            self._remember(self.next)
+            self.next += 1
+
+    def _complete(self, i: int) -> bool:
+        prev = self.folder.sub(self.cfg.slice_name(i)).previous or {}
+        sw = self.cfg.sweep
+        return bool(self.folder.previous) and prev.get("status") == "complete" \
+            and prev.get("fixed", {}).get(sw.parameter) == sw.values[i]
+
+    def _remember(self, i: int) -> None:
+        from .surfaces import read_slice
+        xn, yn = self.cfg.plane.names
+        self.previous = [(c.name, c.kind, c.xy(xn, yn))
+                         for c in read_slice(self.folder.path / self.cfg.slice_name(i))]
+        self.used.update(c[0] for c in self.previous)
+
+    def arrived(self, i: int, result: PlaneResult) -> None:
+        self.pending[i] = result
+        while self.next in self.pending:
+            self._write(self.next, self.pending.pop(self.next))
+            self.next += 1
+
+    def _write(self, i: int, result: PlaneResult) -> None:
+        from .discover import PREFIX
+        from .surfaces import match_names
+        xn, yn = self.cfg.plane.names
+        current = [(c.name, c.kind.value, (np.array([r[xn] for r in c.rows]),
+                                           np.array([r[yn] for r in c.rows])))
+                   for c in result.curves]
+        names = match_names(self.geometry, self.previous, current, self.used,
+                            lambda kind: PREFIX.get(CurveKind(kind), "c"))
+        sub = self.folder.sub(self.cfg.slice_name(i))
+        remove_results(sub.path)             # what an interrupted run left of this slice
+        sub.previous = None
+        rec = _Recorder(self.slices[i], sub, self.engine)
+        _finish_plane(self.slices[i], rec, _renamed(result, names),
+                      renamed={k: v for k, v in names.items() if k != v})
+        self._remember(i)
+
+
+def _renamed(result: PlaneResult, names: dict) -> PlaneResult:
+    import dataclasses
+    curves = [c.renamed(names[c.name], names.get(c.record.get("switched_from")))
+              for c in result.curves]
+    found = result.discovery
+    if found is not None:
+        found = dataclasses.replace(found, curves=curves, separation={
+            names.get(k, k): v for k, v in found.separation.items()})
+    return PlaneResult(curves, found, result.seconds)
+
+
+def _join_sweep(cfg: RunConfig, folder: OutputFolder) -> dict:
+    """Surfaces and codimension-two curves from the slices on disk: CSV files, the
+    HDF5 file and the figures; their run.json entries."""
+    from .discover import PlaneGeometry
+    from .plot import plot_sweep
+    from .surfaces import (codim2_name, join_points, join_surfaces, point_rows, read_slice,
+                           slice_points, write_h5)
+    sw, system = cfg.sweep, cfg.system
+    geometry = PlaneGeometry(cfg.plane, system)
+    per_slice = [read_slice(folder.path / cfg.slice_name(i)) for i in range(len(sw.values))]
+    surfaces = join_surfaces(per_slice)
+    chains = join_points(geometry, [slice_points(geometry, c, i, system.parameter_names)
+                                    for i, c in enumerate(per_slice)])
+    for s in surfaces:
+        folder.write_text(f"surface-{s.name}", ".csv", csv_text(s.rows()))
+    for k, chain in enumerate(chains):
+        folder.write_text(codim2_name(k), ".csv",
+                          csv_text(point_rows(chain, system.parameter_names)))
+    write_h5(folder.file(cfg.problem, ".h5"), surfaces, chains, system, cfg.system_ref,
+             sw.parameter, sw.values)
+    plot_sweep(cfg, per_slice, surfaces, chains, folder.file(cfg.problem, ".png"),
+               folder.file(f"{cfg.problem}-3d", ".png"))
+    return {"surfaces": [{"name": s.name, "kind": s.kind, "csv": f"surface-{s.name}.csv",
+                          "slices": [i + 1 for i, _ in s.parts],
+                          "points": sum(len(r) for _, r in s.parts)} for s in surfaces],
+            "codim2": [{"name": codim2_name(k), "csv": f"{codim2_name(k)}.csv",
+                        "slices": [p.slice + 1 for p in ch],
+                        "types": sorted({t for p in ch for t in p.types})}
+                       for k, ch in enumerate(chains)],
+            "figure": f"{cfg.problem}.png", "figure_3d": f"{cfg.problem}-3d.png"}
+
+
+def _run_orbits(cfg: RunConfig, folder: OutputFolder, engine: Engine) -> dict:
     """Orbit figures (Figs. 2, 4, 9): each orbit by simulation, re-solved by collocation."""
     from ..core.bvp import solve_orbit
     from .plot import plot_orbit, plot_orbit_grid
     t0 = time.perf_counter()
-    record = {**_header(cfg), "orbits": []}
+    record = {**_header(cfg, engine), "orbits": []}
     _status(folder, record, "running")
 
     def work():
@@ -143,13 +356,13 @@ def _run_orbits(cfg: RunConfig, folder: OutputFolder) -> dict:
 class _Recorder:
     """What a plane run has finished, written after each curve (atomic files)."""
 
-    def __init__(self, cfg: RunConfig, folder: OutputFolder):
+    def __init__(self, cfg: RunConfig, folder: OutputFolder, engine: Engine):
         self.cfg, self.folder = cfg, folder
         self.next_lab, self.t0 = 1, time.perf_counter()
         self.h5 = folder.file(cfg.problem, ".h5")
         n = cfg.numerics
         self.record = {
-            **_header(cfg), "plane": {a: {"name": ax.name, "min": ax.min, "max": ax.max}
+            **_header(cfg, engine), "plane": {a: {"name": ax.name, "min": ax.min, "max": ax.max}
                                       for a, ax in (("x", cfg.plane.x), ("y", cfg.plane.y))},
             "fixed": dict(cfg.fixed), "outputs": list(cfg.system.outputs),
             "collocation": n.collocation.__dict__,
@@ -174,15 +387,11 @@ class _Recorder:
             self.next_lab += len(b.get("special_points", []))
         return done
 
-    def add(self, curve) -> None:
-        rows = rows_of(curve)
-        labels = special_records(curve, rows, self.next_lab)
-        self.next_lab += len(labels)
-        self.folder.write_text(curve.name, ".csv", csv_text(rows))
-        rec = branch_record(curve, f"{curve.name}.csv", rows, labels)
-        at = getattr(curve, "label_at", None)
-        rec["label_at"] = {"x": at[0], "y": at[1]} if at else None
-        append_h5(self.h5, curve, self.cfg.system, self.cfg.system_ref)
+    def add(self, data: CurveData) -> None:
+        rec = data.numbered(self.next_lab)
+        self.next_lab += len(data.specials)
+        self.folder.write_text(data.name, ".csv", csv_text(data.rows))
+        append_h5_image(self.h5, data, self.cfg.system, self.cfg.system_ref)
         self.record["branches"].append(rec)
         self.write()
 
@@ -196,26 +405,23 @@ class _Recorder:
         _status(self.folder, self.record, status or self.record["status"], **fields)
 
 
-def _run_plane(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int) -> dict:
-    rec = _Recorder(cfg, folder)
+def _run_plane(cfg: RunConfig, folder: OutputFolder, quiet: bool, engine: Engine) -> dict:
+    """One plane, written curve by curve (a discover plane's grids and walks are
+    tasks of the engine; seeded branches are continued here, one after the other)."""
+    rec = _Recorder(cfg, folder, engine)
     bar = _progress(quiet)
 
     def work():
-        progress = lambda *_: bar.update()  # noqa: E731
         if cfg.discover:
-            _discover(cfg, rec, bar, progress, workers)
+            _discover(cfg, rec, bar, engine)
         else:
             for br in cfg.branches:
                 if br.name in rec.done:
                     continue
                 bar.set_description(br.name)
-                curve = continue_curve(cfg.system, branch_spec(cfg, br), cfg.numerics, progress)
-                curve.name, curve.label_at = br.name, br.label_at
-                rec.add(curve)
+                rec.add(_seeded(cfg, br, lambda *_: bar.update()))
         bar.close()
-        from .plot import plot_plane
-        plot_plane(rec.record, folder.path, folder.file(cfg.problem, ".png"))
-        rec.record["figure"] = f"{cfg.problem}.png"
+        _plot_plane(cfg, rec)
     try:
         _guarded(folder, rec.record, work)
     finally:
@@ -224,11 +430,10 @@ def _run_plane(cfg: RunConfig, folder: OutputFolder, quiet: bool, workers: int) 
     return rec.record
 
 
-def _discover(cfg: RunConfig, rec: _Recorder, bar, progress, workers) -> None:
+def _discover(cfg: RunConfig, rec: _Recorder, bar, engine: Engine) -> None:
     from .discover import discover
     bar.set_description("discover")
-    found = discover(cfg, progress=progress, workers=workers, on_result=rec.add,
-                     done=rec.done)
+    found = discover(cfg, engine, on_result=rec.add, done=rec.done, progress=bar.update)
     rec.record["discovery"] = found.record()
     rec.order(list(cfg.discover.names))
 

@@ -28,6 +28,7 @@ MAX_NODES = 100_000       # values after expanding aliases
 MAX_INT_DIGITS = 20
 MAX_STEPS = 20_000        # continuation steps of one run or branch
 MAX_NTST = 400
+MAX_SLICES = 200          # planes of a sweep
 
 _STR, _INT, _FLOAT = ("tag:yaml.org,2002:" + t for t in ("str", "int", "float"))
 _MERGE = "tag:yaml.org,2002:merge"
@@ -322,6 +323,13 @@ def run_schema(parameters) -> dict:
                                "kind": {"enum": ["sliding", "zero_drift"]},
                                "names": {"type": "object", "maxProperties": 100,
                                          "additionalProperties": _PAIR}}}
+    # one parameter: a list of values, or {from, to, num} (checked further in config.py)
+    values = {"type": ["array", "object"], "items": NUMBER, "minItems": 1,
+              "maxItems": MAX_SLICES, "additionalProperties": False,
+              "required": ["from", "to", "num"],
+              "properties": {"from": NUMBER, "to": NUMBER,
+                             "num": {"type": "integer", "minimum": 2, "maximum": MAX_SLICES}}}
+    sweep = {**_params(names, values), "minProperties": 1, "maxProperties": 1}
     return {"type": "object", "additionalProperties": False, "required": ["problem"],
             "properties": {
                 "problem": _NAME, "title": _TITLE, "system": {"type": "string"},
@@ -332,7 +340,7 @@ def run_schema(parameters) -> dict:
                 "branches": {"type": "array", "minItems": 1, "maxItems": 100, "items": branch},
                 "orbits": {"type": "array", "minItems": 1, "maxItems": 50, "items": orbit},
                 "panels": {"type": "array", "minItems": 1, "maxItems": 12, "items": panel},
-                "discover": discover}}
+                "discover": discover, "sweep": sweep, "reproduce": {"type": "boolean"}}}
 
 
 def validate(doc: Document, schema: dict) -> None:

@@ -12,7 +12,6 @@ import importlib.util
 import json
 import math
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -23,28 +22,41 @@ from ..io import write_json, write_text
 PI = math.pi
 
 
-def _one(args):
-    path, out = args
+def _one(path):
+    """A task: one run file into a fresh temporary folder; its files come back as
+    bytes ({relative path: bytes}) for the caller to write (a retried task cannot
+    leave a half-written folder behind)."""
+    import tempfile
+
     from ..app.runs import run_file
     t = time.perf_counter()
-    run_file(path, out, quiet=True, workers=1)
-    return str(path), time.perf_counter() - t
+    with tempfile.TemporaryDirectory(prefix="vdbvp-reproduce-") as tmp:
+        run_file(path, Path(tmp) / "out", quiet=True)
+        files = {str(f.relative_to(Path(tmp) / "out")): f.read_bytes()
+                 for f in sorted((Path(tmp) / "out").rglob("*")) if f.is_file()}
+    return files, time.perf_counter() - t
 
 
-def run_all(problems: Path, out: Path, workers: int) -> dict:
-    files = sorted(problems.glob("*.yaml"))
-    jobs = [(f, out / f.stem) for f in files]
+def run_all(problems: Path, out: Path, engine) -> dict:
+    """Every run file of ``problems`` (but those with ``reproduce: false``, e.g. a long
+    sweep), each a task of ``engine``, written to ``out/<stem>`` as it arrives."""
+    from ..app.config import load_run
+    from ..app.outdir import OutputFolder
+    from ..io import atomic_path
+    files = [f for f in sorted(problems.glob("*.yaml")) if load_run(f).reproduce]
     # the slow multi-panel files first, so that two workers finish together
-    jobs.sort(key=lambda j: -len(j[0].read_text()))
+    files.sort(key=lambda f: -len(f.read_text()))
     times = {}
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            for path, sec in pool.map(_one, jobs):
-                times[Path(path).stem] = sec
-    else:
-        for job in jobs:
-            path, sec = _one(job)
-            times[Path(path).stem] = sec
+
+    def arrived(i, result):
+        data, sec = result
+        with OutputFolder.open(out / files[i].stem, force=True) as folder:   # regenerated
+            for rel, blob in data.items():
+                (folder.path / rel).parent.mkdir(parents=True, exist_ok=True)
+                with atomic_path(folder.path / rel) as tmp:
+                    tmp.write_bytes(blob)
+        times[files[i].stem] = sec
+    engine.map(_one, files, [f"run {f.name}" for f in files], arrived)
     return times
 
 
@@ -277,7 +289,7 @@ def report(rows: list, times: dict, workers: int, machine: str) -> str:
 
 
 def reproduce(out: Path, workers: int, report_path: Path | None = None,
-              root: Path | None = None) -> dict:
+              root: Path | None = None, engine=None) -> dict:
     from ..app.provenance import machine
     root = root or Path.cwd()
     problems = root / "problems"
@@ -286,7 +298,8 @@ def reproduce(out: Path, workers: int, report_path: Path | None = None,
         raise VdbvpError(f"no problems/ folder in {root}; run vdbvp reproduce from the "
                          "repository root")
     t0 = time.perf_counter()
-    times = run_all(problems, out, workers)
+    from ..app.engine import SerialEngine
+    times = run_all(problems, out, engine or SerialEngine())
     times["_total"] = time.perf_counter() - t0
     rows = claims(out, root)
     text = report(rows, {k: v for k, v in times.items()}, workers, machine())
