@@ -53,21 +53,41 @@ def test_interrupt_during_continuation(tmp_path):
     assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temporary files
 
 
+def _workers(pid):
+    """The worker processes of a local Dask cluster started by process ``pid``."""
+    import psutil
+    try:
+        kids = psutil.Process(pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+    out = []
+    for k in kids:
+        try:
+            if "resource_tracker" not in " ".join(k.cmdline()):
+                out.append(k)
+        except psutil.Error:
+            pass
+    return out
+
+
 def test_interrupt_during_the_type_grid_with_workers(tmp_path):
+    import psutil
     out = tmp_path / "fig3"
     proc = _start("run", "problems/fig3.yaml", "--out", str(out), "--quiet", "--workers", "2")
-    t = []
+    t, seen = [], []
 
-    def in_grid():                        # run.json says running: the type grid has begun
-        if not t and (_record(out) or {}).get("status") == "running":
-            t.append(time.time())
+    def in_grid():                        # two worker processes are up: the grid has begun
+        if not t:
+            kids = _workers(proc.pid)
+            if len(kids) >= 2 and (_record(out) or {}).get("status") == "running":
+                t.append(time.time())
+                seen.extend(kids)
         return bool(t) and time.time() - t[0] > 0.5
     took, err = _interrupt(proc, in_grid)
     assert proc.returncode == 130, err
     assert took < 2.0, took
     rec = _record(out)
     assert rec is not None and rec["status"] == "interrupted"
-    time.sleep(0.5)
-    # forked workers carry the parent's command line (and would outlive it as orphans)
-    left = subprocess.run(["pgrep", "-f", str(out)], capture_output=True, text=True)
-    assert left.stdout.strip() == "", "worker processes left behind"
+    assert "discovery" not in rec                 # stopped inside the type grid
+    gone, alive = psutil.wait_procs(seen, timeout=1.0)
+    assert not alive, f"worker processes left behind: {alive}"

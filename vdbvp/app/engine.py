@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import abc
 import logging
-import os
 import signal
 import time
 import uuid
@@ -113,12 +112,23 @@ class DaskEngine(Engine):
             self.client = _connect(address)
 
     def _ensure(self):
+        """The client; a local cluster is started here (its scheduler first, then the
+        workers, so that Ctrl-C while they start finds them to stop)."""
         if self.client is None:
             from distributed import Client, LocalCluster
-            self.cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1,
-                                        processes=True, dashboard_address=None,
-                                        silence_logs=logging.CRITICAL)
-            self.client = Client(self.cluster, set_as_default=False)
+            try:
+                # no dashboard; the scheduler's HTTP routes on a free local port
+                self.cluster = LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
+                                            dashboard_address=None,
+                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                                            silence_logs=logging.CRITICAL)
+                self.client = Client(self.cluster, set_as_default=False,
+                                     timeout=CONNECT_TIMEOUT)
+                self.cluster.scale(self.workers)
+                self.client.wait_for_workers(self.workers)
+            except BaseException:
+                self._stop()
+                raise
         return self.client
 
     def map(self, fn, items, names=None, on_result=None) -> list:
@@ -129,12 +139,13 @@ class DaskEngine(Engine):
             return []
         client = self._ensure()
         token = uuid.uuid4().hex[:10]
-        futures = [client.submit(fn, item, key=f"vdbvp-{fn.__name__}-{i}-{token}",
-                                 retries=self.retries, pure=False)
-                   for i, item in enumerate(items)]
-        index = {f.key: i for i, f in enumerate(futures)}
-        out = [None] * len(items)
+        futures = []
         try:
+            futures = [client.submit(fn, item, key=f"vdbvp-{fn.__name__}-{i}-{token}",
+                                     retries=self.retries, pure=False)
+                       for i, item in enumerate(items)]
+            index = {f.key: i for i, f in enumerate(futures)}
+            out = [None] * len(items)
             for fut in as_completed(futures, loop=client.loop):
                 i = index[fut.key]
                 try:
@@ -153,13 +164,17 @@ class DaskEngine(Engine):
         """Drop the tasks; on Ctrl-C a local cluster's processes are killed instead
         (a running task cannot be interrupted inside a worker)."""
         if hard and self.cluster is not None:
-            _kill_local(self.cluster)
-            self.close()
+            self._stop()
             return
         try:
             self.client.cancel(futures, force=True)
         except Exception:       # the connection may be gone already; nothing to cancel
             pass
+
+    def _stop(self) -> None:
+        if self.cluster is not None:
+            _kill_local(self.cluster)
+        self.close()
 
     def describe(self) -> dict:
         if self.address is not None:
@@ -210,19 +225,22 @@ def _connect(address: str):
 
 
 def _kill_local(cluster) -> None:
-    """SIGKILL the worker processes of a local cluster (our children), after telling
-    their nannies not to start new ones."""
-    nannies = list(getattr(cluster, "workers", {}).values())
-    for nanny in nannies:
+    """SIGKILL the worker processes of a local cluster, after telling their nannies
+    not to start new ones. They are found as this process's spawned children (while
+    the cluster starts, its nannies may not know their processes yet)."""
+    import psutil
+    for nanny in list(getattr(cluster, "workers", {}).values()):
         if hasattr(nanny, "close_gracefully"):
             nanny.close_gracefully(reason="vdbvp interrupted")
-    for nanny in nannies:
-        pid = getattr(nanny, "pid", None)
-        if pid:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except OSError:
-                pass
+    kids = []
+    for p in psutil.Process().children(recursive=True):
+        try:
+            if "multiprocessing.spawn" in " ".join(p.cmdline()):
+                p.send_signal(signal.SIGKILL)
+                kids.append(p)
+        except psutil.Error:             # gone already
+            pass
+    psutil.wait_procs(kids, timeout=1.0)
 
 
 def make_engine(scheduler: str | None = None, workers: int | None = None) -> Engine:
