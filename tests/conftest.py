@@ -47,3 +47,91 @@ def draw_by_type(seed: int, per_type: int, eps_range: dict, max_draws: int):
         if ref["orbit_type"] in short:
             sample[ref["orbit_type"]].append((*p, ref))
     raise RuntimeError(f"sample quota not met: { {t: len(s) for t, s in sample.items()} }")
+
+
+# ---------------------------------------------------------------- a tiny sweep
+# Two slices of a small corner of Fig. 3 (cs1 only, short curves): what the sweep,
+# engine and cluster tests run. Not a problem file: `vdbvp reproduce` never sees it.
+MINI_SWEEP = """\
+problem: mini
+title: "a tiny sweep"
+fixed: {}
+sweep: {alpha: [0.42, 0.48]}
+plane:
+  x: {name: phi, min: 1.9, max: 2.3}
+  y: {name: eps, min: 0.62, max: 0.78}
+collocation: {ntst: 5, ncol: 4}
+atlas: {h0: 0.01, h_max: 0.06, max_steps: 40}
+discover: {grid: [2, 2], verify: [4, 2], max_steps: 14}
+"""
+TIMINGS = {"wall_time", "time_per_step", "task_time", "engine"}
+
+
+def vdbvp_cli(*args, timeout=600):
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    return subprocess.run([sys.executable, "-m", "vdbvp", *map(str, args)], cwd=root,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def mini_sweep(tmp_path_factory):
+    """(run file, output folder) of the tiny sweep, run once, serially, by the CLI."""
+    d = tmp_path_factory.mktemp("mini")
+    f = d / "mini.yaml"
+    f.write_text(MINI_SWEEP)
+    r = vdbvp_cli("run", f, "--out", d / "serial", "--quiet")
+    assert r.returncode == 0, r.stderr
+    return f, d / "serial"
+
+
+def without_timings(obj):
+    """A run.json without its timings and engine description (what may differ
+    between engines)."""
+    if isinstance(obj, dict):
+        return {k: without_timings(v) for k, v in obj.items() if k not in TIMINGS}
+    if isinstance(obj, list):
+        return [without_timings(v) for v in obj]
+    return obj
+
+
+def assert_same_results(a: Path, b: Path) -> None:
+    """Two output folders hold the same results: the same files, CSV files equal byte
+    for byte (floats are written by repr: equal to the last digit), run.json equal
+    but for timings and the engine, HDF5 files with equal groups, attributes, data."""
+    import json
+
+    import h5py
+    import numpy as np
+    files = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert files, "no results"
+    for rel in files:
+        x, y = a / rel, b / rel
+        if rel.suffix == ".csv":
+            assert x.read_bytes() == y.read_bytes(), rel
+        elif rel.suffix == ".json":
+            assert without_timings(json.loads(x.read_text())) == \
+                without_timings(json.loads(y.read_text())), rel
+        elif rel.suffix == ".h5":
+            with h5py.File(x, "r") as f, h5py.File(y, "r") as g:
+                names = []
+                f.visit(names.append)
+                other = []
+                g.visit(other.append)
+                assert names == other, rel
+                for n in [""] + names:
+                    fx, gx = (f[n] if n else f), (g[n] if n else g)
+                    assert sorted(fx.attrs) == sorted(gx.attrs), (rel, n)
+                    for k in fx.attrs:
+                        assert _equal(fx.attrs[k], gx.attrs[k]), (rel, n, k)
+                    if isinstance(fx, h5py.Dataset):
+                        assert _equal(fx[()], gx[()]), (rel, n)
+
+
+def _equal(x, y) -> bool:
+    import numpy as np
+    x, y = np.asarray(x), np.asarray(y)
+    if x.dtype.kind == "f":
+        return np.array_equal(x, y, equal_nan=True)       # NaN residuals of end points
+    return np.array_equal(x, y)

@@ -10,17 +10,17 @@ refusal is one line naming file, line and key (:meth:`RunConfig.where`).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
+from fractions import Fraction
 from functools import lru_cache
 from pathlib import Path
-
-import numpy as np
 
 from ..core.atlas import AtlasOptions
 from ..core.collocation import Collocation
 from ..core.model import HybridSystem, Periodic
 from ..errors import VdbvpError
-from ..expressions import ExpressionError, parse_number
+from ..expressions import ExpressionError, Number, parse_number
 from ..io import BadName, check_name
 from ..systems import SystemRefError, resolve
 from .schema import MAX_NTST, Document, RunFileError, read_yaml, run_schema, validate
@@ -210,9 +210,10 @@ class _Builder:
             self.fail(path, str(exc))
 
     def param(self, path, name, value) -> float:
-        """A parameter value: whole periods dropped exactly, inside its domain."""
+        """A parameter value (given, or a Number): whole periods dropped exactly, inside
+        its domain."""
         try:
-            num = parse_number(value)
+            num = value if isinstance(value, Number) else parse_number(value)
         except ExpressionError as exc:
             self.fail(path, str(exc))
         dom = self.vars[name].domain
@@ -287,14 +288,28 @@ class _Builder:
         self.name(at, f"{problem}-{name}-{len(values):02d}", "problem-slice name")
         return Sweep(name, values)
 
+    def steps(self, at, spec) -> list:
+        """``num`` evenly spaced Numbers from ``from`` to ``to``: the pi parts exact (so
+        that 2*pi is a whole period), the rest to 12 significant digits (0.05 to 0.95
+        in 19 gives 0.4, not 0.39999999999999997)."""
+        try:
+            lo, hi = (parse_number(spec[k]) for k in ("from", "to"))
+        except ExpressionError as exc:
+            self.fail(at, str(exc))
+        n = int(spec["num"])
+        out = []
+        for k in range(n):
+            t = Fraction(k, n - 1)
+            q = lo.q + t * (hi.q - lo.q)
+            rest = float(f"{lo.rest + float(t) * (hi.rest - lo.rest):.12g}")
+            out.append(Number(float(q) * math.pi + rest, q, rest))
+        return out
+
     def sweep_values(self, at, name: str, spec) -> tuple:
         if isinstance(spec, list):
             values = [self.param(at + (i,), name, v) for i, v in enumerate(spec)]
         else:
-            lo, hi = (self.number(at + (k,), spec[k]) for k in ("from", "to"))
-            values = []
-            for v in np.linspace(lo, hi, int(spec["num"])).tolist():
-                values.append(self.param(at, name, v))
+            values = [self.param(at, name, v) for v in self.steps(at, spec)]
         if any(b <= a for a, b in zip(values, values[1:])):
             self.fail(at, f"the values of {name} must increase strictly (after whole periods "
                       f"are dropped): {', '.join(f'{v:g}' for v in values[:8])}"

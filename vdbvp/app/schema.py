@@ -325,11 +325,13 @@ def run_schema(parameters) -> dict:
                                          "additionalProperties": _PAIR}}}
     # one parameter: a list of values, or {from, to, num} (checked further in config.py)
     values = {"type": ["array", "object"], "items": NUMBER, "minItems": 1,
+              "x-help": "give a list of values or {from: A, to: B, num: N}",
               "maxItems": MAX_SLICES, "additionalProperties": False,
               "required": ["from", "to", "num"],
               "properties": {"from": NUMBER, "to": NUMBER,
                              "num": {"type": "integer", "minimum": 2, "maximum": MAX_SLICES}}}
-    sweep = {**_params(names, values), "minProperties": 1, "maxProperties": 1}
+    sweep = {**_params(names, values), "minProperties": 1, "maxProperties": 1,
+             "x-help": "sweep one parameter, e.g. sweep: {alpha: {from: 0.1, to: 0.9, num: 9}}"}
     return {"type": "object", "additionalProperties": False, "required": ["problem"],
             "properties": {
                 "problem": _NAME, "title": _TITLE, "system": {"type": "string"},
@@ -364,6 +366,8 @@ def validate(doc: Document, schema: dict) -> None:
         msg = e.message.replace("is a required property", "is required")
     else:
         msg = e.message if len(e.message) <= 300 else e.message[:300] + " ..."
+        if "x-help" in e.schema:
+            msg += f"; {e.schema['x-help']}"
     doc.fail(p, msg)
 
 
