@@ -75,14 +75,21 @@ def vdbvp_cli(*args, timeout=600):
 
 
 @pytest.fixture(scope="session")
-def mini_sweep(tmp_path_factory):
-    """(run file, output folder) of the tiny sweep, run once, serially, by the CLI."""
-    d = tmp_path_factory.mktemp("mini")
-    f = d / "mini.yaml"
+def mini_file(tmp_path_factory):
+    """The tiny sweep's run file."""
+    f = tmp_path_factory.mktemp("mini") / "mini.yaml"
     f.write_text(MINI_SWEEP)
-    r = vdbvp_cli("run", f, "--out", d / "serial", "--quiet")
+    return f
+
+
+@pytest.fixture(scope="session")
+def mini_sweep(mini_file):
+    """(run file, output folder) of the tiny sweep, run once, serially, by the CLI
+    (about 10 s of CPU: the tests that use it are marked slow)."""
+    out = mini_file.parent / "serial"
+    r = vdbvp_cli("run", mini_file, "--out", out, "--quiet")
     assert r.returncode == 0, r.stderr
-    return f, d / "serial"
+    return mini_file, out
 
 
 def without_timings(obj):

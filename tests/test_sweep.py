@@ -195,6 +195,7 @@ def _copy_without(folder, to, keys=("file", "renamed")):
     return to
 
 
+@pytest.mark.slow
 def test_surfaces_are_the_planes_run_one_by_one(mini_sweep, tmp_path):
     """Each slice of the sweep is the plane of that alpha run on its own (same CSV
     bytes, same run.json but timings); each surface is their curves, row for row."""
@@ -243,6 +244,7 @@ def test_surfaces_are_the_planes_run_one_by_one(mini_sweep, tmp_path):
         assert (out / png).stat().st_size > 20_000
 
 
+@pytest.mark.slow
 def test_a_resumed_sweep_keeps_its_finished_slices(mini_sweep, tmp_path):
     """Interrupted after the first slice: --resume computes only the second, and
     the results are those of the uninterrupted run."""

@@ -204,6 +204,7 @@ def _connect(address: str):
 
     from distributed import Client
     from distributed.comm import connect
+    _listening(address)
 
     async def probe():
         comm = await connect(address, timeout=CONNECT_TIMEOUT)
@@ -222,6 +223,26 @@ def _connect(address: str):
             what = "the server there does not answer as a Dask scheduler"
         raise EngineError(f"--scheduler {address}: {what} ({why}); start one with "
                           "'dask scheduler' or check the address") from None
+
+
+def _listening(address: str) -> None:
+    """For a tcp address, refuse at once where nothing listens (the Dask handshake
+    would retry until its timeout)."""
+    import socket
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+    try:
+        scheme, loc = parse_address(address)
+        if scheme != "tcp":
+            return
+        host, port = parse_host_port(loc)
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
+            pass
+    except ConnectionRefusedError:
+        raise EngineError(f"--scheduler {address}: nothing listens there; start a scheduler "
+                          "with 'dask scheduler' or check the address") from None
+    except (OSError, ValueError):
+        return                   # reported by the handshake, with its own reason
 
 
 def _kill_local(cluster) -> None:
