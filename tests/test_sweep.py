@@ -4,11 +4,14 @@ planes run one by one."""
 import csv
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import MINI_SWEEP, assert_same_results, vdbvp_cli
+
+ROOT = Path(__file__).resolve().parents[1]
 from vdbvp.app.config import Axis, Plane, load_run
 from vdbvp.app.discover import PlaneGeometry
 from vdbvp.app.surfaces import (SliceCurve, join_points, join_surfaces, match_names,
@@ -265,3 +268,25 @@ def test_a_resumed_sweep_keeps_its_finished_slices(mini_sweep, tmp_path):
     assert r.returncode == 0, r.stderr
     assert {p.name: p.stat().st_mtime_ns for p in (run / "alpha-01").iterdir()} == kept
     assert_same_results(out, run)
+
+
+@pytest.mark.slow
+def test_reproduce_skips_the_files_marked_so(tmp_path, mini_file):
+    """`vdbvp reproduce` runs every problem file but those with ``reproduce: false``
+    (a long sweep); the runs' files are written by the caller from the tasks' bytes."""
+    import shutil
+
+    from vdbvp.app.engine import SerialEngine
+    from vdbvp.audit.reproduce import run_all
+    root = tmp_path / "problems"
+    root.mkdir()
+    (root / "sweep.yaml").write_text(mini_file.read_text() + "reproduce: false\n")
+    shutil.copy(ROOT / "problems" / "fig2.yaml", root / "fig2.yaml")
+    times = run_all(root, tmp_path / "out", SerialEngine())
+    assert sorted(times) == ["fig2"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["fig2"]
+    rec = json.loads((tmp_path / "out" / "fig2" / "run.json").read_text())
+    assert rec["status"] == "complete" and rec["orbits"][0]["orbit_type"] == "E4"
+    assert {p.name for p in (tmp_path / "out" / "fig2").iterdir()} == \
+        {"run.json", "fig2.png"} | {f"{o['name']}.{x}" for o in rec["orbits"]
+                                    for x in ("json", "png")}

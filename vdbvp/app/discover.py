@@ -10,10 +10,12 @@
    recorded as a failure; then the other end is tried.
    Brackets are walked in rounds, the walks of a round in parallel (an
    :class:`~vdbvp.app.engine.Engine`): a round takes, in bracket order, the
-   first uncrossed bracket between each pair of connected regions of the grid
-   (two different curves rarely separate the same two regions). Its curves are
-   then kept in bracket order, duplicates dropped, and the next round takes
-   what they left uncrossed; so the result does not depend on the engine.
+   first uncrossed bracket of each pair of orbit types (a sliding bifurcation
+   is one change of orbit type), or, for zero drift (whose "types" are only
+   forward and backward), of each pair of connected regions of the grid. Its
+   curves are then kept in bracket order, duplicates dropped, and the next
+   round takes what they left uncrossed; so the result does not depend on the
+   engine.
 3. Where a segment of a curve's orbit vanished, switch signature and go on
    (inside the walk's task).
 4. Completeness, both ways: on a finer verification grid every type change
@@ -250,11 +252,11 @@ def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Disc
         state.xys.append(xy)
     periodic = plane.period_x is not None
     todo = brackets(grid, periodic)
-    regions_of = _region_labels(grid, periodic)
+    key = _round_key(grid, periodic, drift)
     job = cfg.portable()
     while True:
         todo = [b for b in todo if not crossed(state.xys, b, plane.period_x)]
-        batch = _round(todo, regions_of)
+        batch = _round(todo, key)
         if not batch:
             break
         todo = [b for b in todo if b not in batch]
@@ -303,13 +305,20 @@ def _region_labels(grid: TypeGrid, periodic_x: bool) -> np.ndarray:
     return labels
 
 
-def _round(todo: list, regions_of: np.ndarray) -> list:
-    """The brackets of one round: in order, the first between each pair of regions."""
+def _round_key(grid: TypeGrid, periodic_x: bool, drift):
+    """What one round walks once: a pair of orbit types, or (zero drift) of regions."""
+    if drift is None:
+        return lambda b: frozenset((b.type_a, b.type_b))
+    labels = _region_labels(grid, periodic_x)
+    return lambda b: frozenset((b.region_a(labels), b.region_b(labels)))
+
+
+def _round(todo: list, key) -> list:
+    """The brackets of one round: in order, the first of each ``key``."""
     seen, out = set(), []
     for b in todo:
-        pair = frozenset((b.region_a(regions_of), b.region_b(regions_of)))
-        if pair not in seen:
-            seen.add(pair)
+        if key(b) not in seen:
+            seen.add(key(b))
             out.append(b)
     return out
 

@@ -1,0 +1,39 @@
+"""Discovery walks its brackets in rounds (vdbvp.app.discover): which brackets a round
+takes, on type grids whose answer is seen by eye."""
+import numpy as np
+
+from vdbvp.app.discover import TypeGrid, _round, _round_key, brackets
+
+
+def _grid(rows):
+    T = np.array([r.split() for r in rows], dtype=object)[::-1]     # first row on top
+    ny, nx = T.shape
+    return TypeGrid(np.arange(nx) + 0.5, np.arange(ny) + 0.5, T)
+
+
+def test_a_round_walks_each_pair_of_orbit_types_once():
+    g = _grid(["A A B B",
+               "A A B B",
+               "C C B B"])
+    br = brackets(g, periodic_x=False)
+    got = _round(br, _round_key(g, False, None))
+    assert [frozenset((b.type_a, b.type_b)) for b in got] == \
+        [frozenset("CA"), frozenset("CB"), frozenset("AB")]
+    assert got[0] is br[0]                           # the first of each, in bracket order
+
+
+def test_zero_drift_rounds_walk_each_pair_of_regions_once():
+    # two forward regions and two backward ones, touching along four boundaries: one
+    # type pair, four pairs of regions
+    g = _grid(["f f b b",
+               "f f b b",
+               "b b f f"])
+    br = brackets(g, periodic_x=False)
+    got = _round(br, _round_key(g, False, "mean_velocity"))
+    assert len({frozenset((b.type_a, b.type_b)) for b in got}) == 1
+    assert len(got) == 4
+    # with x periodic, the b columns at the left and right edges are one region
+    g2 = _grid(["b f f b",
+                "b f f b"])
+    assert len(_round(brackets(g2, True), _round_key(g2, True, "mean_velocity"))) == 1
+    assert len(_round(brackets(g2, False), _round_key(g2, False, "mean_velocity"))) == 2
