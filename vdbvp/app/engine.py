@@ -26,7 +26,8 @@ import uuid
 from ..errors import VdbvpError
 
 CONNECT_TIMEOUT = 3.0        # s: an unreachable scheduler is reported well within 10 s
-RETRIES = 2                  # reruns of a task that raised (a worker's death is separate)
+RETRIES = 1                  # reruns of a task that raised; a dead worker's tasks are rerun
+                             # by the scheduler (distributed.scheduler.allowed-failures)
 MAX_ADDRESS = 500
 
 
@@ -174,20 +175,20 @@ class DaskEngine(Engine):
     def _stop(self) -> None:
         if self.cluster is not None:
             _kill_local(self.cluster)
-        self.close()
+        self.close(timeout=1)        # quick: there is nothing left to wait for
 
     def describe(self) -> dict:
         if self.address is not None:
             return {"kind": "dask", "scheduler": self.address}
         return {"kind": "dask-local", "workers": self.workers}
 
-    def close(self) -> None:
+    def close(self, timeout: float = 10) -> None:
         client, cluster = self.client, self.cluster
         self.client = self.cluster = None
         for thing in (client, cluster):
             if thing is not None:
                 try:
-                    thing.close(timeout=1)
+                    thing.close(timeout=timeout)
                 except Exception:   # closing after the processes were killed may time out
                     pass
 
