@@ -201,11 +201,11 @@ def _connect(address: str):
             or any(c.isspace() for c in address):
         raise EngineError(f"--scheduler {str(address)[:60]!r}: give a scheduler address "
                           "such as tcp://host:8786")
+    _listening(address)                # before importing distributed: it takes seconds
     import asyncio
 
     from distributed import Client
     from distributed.comm import connect
-    _listening(address)
 
     async def probe():
         comm = await connect(address, timeout=CONNECT_TIMEOUT)
@@ -227,22 +227,20 @@ def _connect(address: str):
 
 
 def _listening(address: str) -> None:
-    """For a tcp address, refuse at once where nothing listens (the Dask handshake
-    would retry until its timeout)."""
+    """For a tcp address (``tcp://host:port`` or ``host:port``), refuse at once where
+    nothing listens (the Dask handshake would retry until its timeout)."""
     import socket
-
-    from distributed.comm.addressing import parse_address, parse_host_port
+    scheme, _, loc = address.partition("://") if "://" in address else ("tcp", "", address)
+    host, sep, port = loc.rpartition(":")
+    if scheme != "tcp" or not sep or not port.isdigit():
+        return                   # other schemes and bad addresses: the handshake says
     try:
-        scheme, loc = parse_address(address)
-        if scheme != "tcp":
-            return
-        host, port = parse_host_port(loc)
-        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT):
             pass
     except ConnectionRefusedError:
         raise EngineError(f"--scheduler {address}: nothing listens there; start a scheduler "
                           "with 'dask scheduler' or check the address") from None
-    except (OSError, ValueError):
+    except (OSError, ValueError, OverflowError):
         return                   # reported by the handshake, with its own reason
 
 
