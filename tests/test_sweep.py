@@ -212,7 +212,6 @@ def test_surfaces_are_the_planes_run_one_by_one(mini_sweep, tmp_path):
     plane_rows = {}
     for i, alpha in enumerate((0.42, 0.48)):
         plane = MINI_SWEEP.replace("problem: mini", f"problem: mini-alpha-0{i + 1}") \
-            .replace('title: "a tiny sweep"', f'title: "a tiny sweep (alpha = {alpha})"') \
             .replace("fixed: {}", f"fixed: {{alpha: {alpha}}}").replace(SWEEP_LINE + "\n", "")
         pf = tmp_path / f"plane{i}.yaml"
         pf.write_text(plane)

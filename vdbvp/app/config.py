@@ -131,7 +131,6 @@ class RunConfig:
         sw = self.sweep
         v = sw.values[i]
         return dataclasses.replace(self, problem=f"{self.problem}-{self.slice_name(i)}",
-                                   title=f"{self.title or self.problem} ({sw.parameter} = {v:.6g})",
                                    fixed={**self.fixed, sw.parameter: v}, sweep=None)
 
     def slice_name(self, i: int) -> str:
