@@ -37,3 +37,33 @@ def test_zero_drift_rounds_walk_each_pair_of_regions_once():
                 "b f f b"])
     assert len(_round(brackets(g2, True), _round_key(g2, True, "mean_velocity"))) == 1
     assert len(_round(brackets(g2, False), _round_key(g2, False, "mean_velocity"))) == 2
+
+
+def _found(eps, kind, parent=None):
+    """A walk's curve as a worker returns it: unnamed; a continuation's parent is
+    unnamed too (named by the caller)."""
+    from vdbvp.app.curvedata import CurveData
+    from vdbvp.app.discover import Found, Separation
+    xy = (np.linspace(0.5, 2.5, 20), np.full(20, eps))
+    data = CurveData("", kind, [], [], {"name": "", "csv": ".csv", "switched_from": parent}, b"")
+    return Found(data, xy, xy, Separation())
+
+
+def test_a_walks_curves_are_kept_in_order_with_their_continuations(vds):
+    import math
+
+    from vdbvp.app.config import Axis, Plane
+    from vdbvp.app.discover import PlaneGeometry, WalkResult, _State
+    from vdbvp.core.curves import CurveKind
+    geometry = PlaneGeometry(Plane(Axis("phi", 0, 2 * math.pi), Axis("eps", 0.001, 0.999)), vds)
+    kept = []
+    state = _State(geometry, {"cs1": (1.0, 0.7)}, kept.append)
+    cs, ad = CurveKind.CROSSING_SLIDING, CurveKind.ADDING_SLIDING
+    state.take(WalkResult([_found(0.7, cs), _found(0.3, cs, ""), _found(0.5, ad, "")],
+                          ["f1"], 2))
+    # found again (a later walk of the same curve): it and its continuations are dropped
+    state.take(WalkResult([_found(0.7 + 1e-4, cs), _found(0.9, cs, "")], [], 1))
+    assert [(d.name, d.record["switched_from"]) for d in kept] == \
+        [("cs1", None), ("cs2", "cs1"), ("ad1", "cs1")]
+    assert [d.record["csv"] for d in kept] == ["cs1.csv", "cs2.csv", "ad1.csv"]
+    assert state.tried == 3 and state.failures == ["f1"] and len(state.xys) == 3

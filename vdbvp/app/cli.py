@@ -197,8 +197,8 @@ def _cmd_run(args) -> None:
         print(f"surface {s['name']:6s} {s['kind']:18s} in {len(s['slices'])} slices, "
               f"{s['points']} points")
     if "codim2" in rec:
-        print(f"{len(rec['codim2'])} curves of codimension-two points; slices in "
-              f"{'/'.join(p['dir'] for p in rec['slices'])}")
+        print(f"{len(rec['codim2'])} curves of codimension-two points; {len(rec['slices'])} "
+              f"slices in {rec['slices'][0]['dir']} ... {rec['slices'][-1]['dir']}")
     panels = rec.get("panel_records")
     for panel in panels or ([] if "sweep" in rec else [rec]):
         if panels:
