@@ -29,6 +29,7 @@ MAX_INT_DIGITS = 20
 MAX_STEPS = 20_000        # continuation steps of one run or branch
 MAX_NTST = 400
 MAX_SWITCHES = 100        # signature switches of one family, per direction
+MAX_SLICES = 200          # planes of a sweep
 
 _STR, _INT, _FLOAT = ("tag:yaml.org,2002:" + t for t in ("str", "int", "float"))
 _MERGE = "tag:yaml.org,2002:merge"
@@ -339,6 +340,15 @@ def run_schema(parameters) -> dict:
                   "max_steps": {"type": "integer", "minimum": 1, "maximum": MAX_STEPS},
                   "max_switches": {"type": "integer", "minimum": 0,
                                    "maximum": MAX_SWITCHES}}}
+    # one parameter: a list of values, or {from, to, num} (checked further in config.py)
+    values = {"type": ["array", "object"], "items": NUMBER, "minItems": 1,
+              "x-help": "give a list of values or {from: A, to: B, num: N}",
+              "maxItems": MAX_SLICES, "additionalProperties": False,
+              "required": ["from", "to", "num"],
+              "properties": {"from": NUMBER, "to": NUMBER,
+                             "num": {"type": "integer", "minimum": 2, "maximum": MAX_SLICES}}}
+    sweep = {**_params(names, values), "minProperties": 1, "maxProperties": 1,
+             "x-help": "sweep one parameter, e.g. sweep: {alpha: {from: 0.1, to: 0.9, num: 9}}"}
     return {"type": "object", "additionalProperties": False, "required": ["problem"],
             "properties": {
                 "problem": _NAME, "title": _TITLE, "system": {"type": "string"},
@@ -351,7 +361,8 @@ def run_schema(parameters) -> dict:
                 "panels": {"type": "array", "minItems": 1, "maxItems": 12, "items": panel},
                 "discover": discover, "optimize": optimize,
                 "families": {"type": "array", "minItems": 1, "maxItems": 12,
-                             "items": family}}}
+                             "items": family},
+                "sweep": sweep}}
 
 
 def validate(doc: Document, schema: dict) -> None:
@@ -375,4 +386,6 @@ def validate(doc: Document, schema: dict) -> None:
         msg = e.message.replace("is a required property", "is required")
     else:
         msg = e.message if len(e.message) <= 300 else e.message[:300] + " ..."
+        if "x-help" in e.schema:
+            msg += f"; {e.schema['x-help']}"
     doc.fail(p, msg)

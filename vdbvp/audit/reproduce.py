@@ -8,10 +8,8 @@ from the two comparisons. The claims are computed per figure (figures.CLAIMS).
 
 from __future__ import annotations
 
-import os
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,12 +20,19 @@ from .claims import Claim, Verdict, VsCheck, VsPaper
 from .run_output import RunOutputError
 
 
-def _one(args):
-    path, out = args
+def _one(path):
+    """A task: one run file into a fresh temporary folder; its files come back as
+    bytes ({relative path: bytes}) for the caller to write (a retried task cannot
+    leave a half-written folder behind)."""
+    import tempfile
+
     from ..app.runs import run_file
     t = time.perf_counter()
-    run_file(path, out, quiet=True, workers=1, force=True)   # a reproduction replaces the last
-    return str(path), time.perf_counter() - t
+    with tempfile.TemporaryDirectory(prefix="vdbvp-reproduce-") as tmp:
+        run_file(path, Path(tmp) / "out", quiet=True)
+        files = {str(f.relative_to(Path(tmp) / "out")): f.read_bytes()
+                 for f in sorted((Path(tmp) / "out").rglob("*")) if f.is_file()}
+    return files, time.perf_counter() - t
 
 
 # the paper's figures: the run files the claims read (the other files in problems/ are
@@ -35,24 +40,28 @@ def _one(args):
 PAPER_RUNS = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10")
 
 
-def run_all(problems: Path, out: Path, workers: int) -> dict:
-    files = [problems / f"{name}.yaml" for name in PAPER_RUNS]
+def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS) -> dict:
+    """The run files ``names`` of ``problems``, each a task of ``engine``, written to
+    ``out/<stem>`` as it arrives (a reproduction replaces the last)."""
+    from ..app.outdir import OutputFolder
+    from ..io import atomic_path
+    files = [problems / f"{name}.yaml" for name in names]
     missing = [f.name for f in files if not f.exists()]
     if missing:
         raise VdbvpError(f"{problems}: the paper's run files {', '.join(missing)} are missing")
-    jobs = [(f, out / f.stem) for f in files]
     # the slow multi-panel files first, so that two workers finish together
-    jobs.sort(key=lambda j: -len(j[0].read_text()))
+    files.sort(key=lambda f: -len(f.read_text()))
     times = {}
-    workers = min(workers, len(jobs), os.cpu_count() or 1)   # never more than there is
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as pool:
-            for path, sec in pool.map(_one, jobs):
-                times[Path(path).stem] = sec
-    else:
-        for job in jobs:
-            path, sec = _one(job)
-            times[Path(path).stem] = sec
+
+    def arrived(i, result):
+        data, sec = result
+        with OutputFolder.open(out / files[i].stem, force=True) as folder:   # regenerated
+            for rel, blob in data.items():
+                (folder.path / rel).parent.mkdir(parents=True, exist_ok=True)
+                with atomic_path(folder.path / rel) as tmp:
+                    tmp.write_bytes(blob)
+        times[files[i].stem] = sec
+    engine.map(_one, files, [f"run {f.name}" for f in files], arrived)
     return times
 
 
@@ -116,7 +125,7 @@ class Reproduction:
 
 
 def reproduce(out: Path, workers: int, report_path: Path | None = None,
-              root: Path | None = None) -> Reproduction:
+              root: Path | None = None, engine=None) -> Reproduction:
     from ..app.provenance import machine
     root = root or Path.cwd()
     problems = root / "problems"
@@ -126,7 +135,8 @@ def reproduce(out: Path, workers: int, report_path: Path | None = None,
     if Path(out).exists() and not Path(out).is_dir():
         raise VdbvpError(f"--out {out}: is a file, not a folder")
     t0 = time.perf_counter()
-    times = run_all(problems, Path(out), workers)
+    from ..app.engine import SerialEngine
+    times = run_all(problems, Path(out), engine or SerialEngine())
     t1 = time.perf_counter()
     rows = claims(Path(out), workers)
     times["_claims"] = time.perf_counter() - t1
