@@ -10,8 +10,10 @@ The public API, in the order a user meets it (see docs/tutorial.md):
   :class:`Collocation`, :func:`discretize`;
 * curves of sliding bifurcations with the runner's guards: :class:`CurveSpec`,
   :class:`Numerics`, :func:`continue_curve`, :func:`switch_at_vanishing`;
+* families of orbits in one parameter: :func:`continue_family`; optima of a named
+  output: :func:`optimize`;
 * strategies: :class:`IpoptCorrector`, :class:`NewtonCorrector`,
-  :class:`IllinoisLocator`, :class:`AtlasOptions`;
+  :class:`IllinoisLocator`, :class:`AtlasOptions`, :class:`CompileOptions`;
 * results: :class:`Branch`, :class:`SpecialPoint`, :class:`PointKind`,
   :class:`StopReason`, :class:`Curve`; reading a run back: :func:`read_branch`.
 
@@ -31,6 +33,9 @@ _EXPORTS = {
     "CurveSpec": "core.curves", "CurveKind": "core.curves", "Numerics": "core.curves",
     "Curve": "core.curves", "continue_curve": "core.curves",
     "switch_at_vanishing": "core.curves",
+    "continue_family": "core.families", "Family": "core.families",
+    "optimize": "core.optimize", "Optimum": "core.optimize",
+    "CompileOptions": "core.compiled",
     "Continuation": "core.continuation", "AtlasOptions": "core.atlas",
     "IpoptCorrector": "core.correctors", "NewtonCorrector": "core.correctors",
     "IllinoisLocator": "core.locators",

@@ -48,6 +48,31 @@ def _point_values(two, u) -> dict:
     return row
 
 
+def write_stability(g, rows: list) -> None:
+    """The ``stable`` and ``max_multiplier`` datasets of rows (docs/hdf5.md)."""
+    S = g.create_dataset("stable", data=np.array([{"true": 1, "false": 0}.get(r["stable"], -1)
+                                                  for r in rows], np.int8))
+    S.attrs["meaning"] = "1 stable, 0 unstable, -1 unknown (the multipliers failed)"
+    g.create_dataset("max_multiplier", data=np.array(
+        [r["max_multiplier"] if isinstance(r["max_multiplier"], float) else np.nan
+         for r in rows], float)).attrs["meaning"] = "max |Floquet multiplier|; NaN unknown"
+
+
+TEXT_COLUMNS = {"label", "stable", "signature"}
+INT_COLUMNS = {"step", "piece", "slice"}
+
+
+def read_rows(path) -> list:
+    """The rows of a CSV file this module wrote, typed as :func:`rows_of` makes them
+    (text columns as text, an empty cell as '', the others as numbers)."""
+    def typed(k, v):
+        if k in TEXT_COLUMNS or v == "":
+            return v
+        return int(v) if k in INT_COLUMNS else float(v)
+    with open(path, newline="") as f:
+        return [{k: typed(k, v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
 def _stable_json(text: str):
     return {"true": True, "false": False}.get(text)
 
@@ -264,12 +289,7 @@ def _write_branch(g, two, branch, rows: list, attrs: dict, str_t) -> None:
                          .reshape(len(rows), len(system.outputs)))
     O.attrs["columns"] = list(system.outputs)
     g.create_dataset("labels", data=[r["label"] for r in rows], dtype=str_t)
-    S = g.create_dataset("stable", data=np.array([{"true": 1, "false": 0}.get(r["stable"], -1)
-                                                  for r in rows], np.int8))
-    S.attrs["meaning"] = "1 stable, 0 unstable, -1 unknown (the multipliers failed)"
-    g.create_dataset("max_multiplier", data=np.array(
-        [r["max_multiplier"] if isinstance(r["max_multiplier"], float) else np.nan
-         for r in rows], float)).attrs["meaning"] = "max |Floquet multiplier|; NaN unknown"
+    write_stability(g, rows)
     _write_specials(g.create_group("special_points"), branch, str_t)
     segs = g.create_group("segments")
     for i, ((trip, label, _), m) in enumerate(zip(two.problem.pieces, bvp.meshes)):

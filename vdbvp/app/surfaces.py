@@ -19,11 +19,12 @@ of their own.
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .outputs import read_rows, write_stability
 
 MATCH_TOL = 0.3          # mean distance (box units) under which two curves may be one
 POINT_TOL = 0.2          # distance between codim-2 points of neighbouring slices
@@ -171,9 +172,7 @@ def read_slice(folder: Path) -> list:
     rec = json.loads((folder / "run.json").read_text())
     out = []
     for b in rec.get("branches", []):
-        with open(folder / b["csv"], newline="") as f:
-            rows = [{k: (v if k == "label" else int(v) if k == "step" else float(v))
-                     for k, v in r.items()} for r in csv.DictReader(f)]
+        rows = read_rows(folder / b["csv"])
         out.append(SliceCurve(b["name"], b["kind"], rows, b.get("special_points", [])))
     return out
 
@@ -210,6 +209,7 @@ def write_h5(path, surfaces: list, chains: list, system, system_ref: str, swept:
             g.create_dataset("slice", data=np.array([r["slice"] for r in rows], np.int64))
             g.create_dataset("step", data=np.array([r["step"] for r in rows], np.int64))
             g.create_dataset("labels", data=[r["label"] for r in rows], dtype=str_t)
+            write_stability(g, rows)
         for k, chain in enumerate(chains):
             g = f.create_group(f"codim2/{codim2_name(k)}")
             g.create_dataset("params", data=[[p.params[n] for n in params] for p in chain]) \

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..app.config import Axis
 from ..errors import VdbvpError
 
 
@@ -71,13 +72,6 @@ class Orbit:
     orbit_type: str
     switch_times: tuple
     mean_velocity: float
-
-
-@dataclass(frozen=True)
-class Axis:
-    name: str
-    min: float
-    max: float
 
 
 @dataclass(frozen=True)
