@@ -36,7 +36,7 @@ from vdbvp.audit import vds_oracle as oracle
 from conftest import ALPHA, PAPER_POINTS, draw_by_type
 from vdbvp.core.admissibility import admissibility
 from vdbvp.core.bvp import SignatureProblem, discretize, solve_accurate
-from vdbvp.core.collocation import Collocation, SegmentMesh
+from vdbvp.core.collocation import Bisection, Collocation, Equidistribution, MeshAdapter, SegmentMesh
 from vdbvp.errors import ParameterError, SignatureError, SolverError, VdbvpError
 from vdbvp.core.simulate import periodic_orbit
 from vdbvp.core.solvers import Result
@@ -740,3 +740,45 @@ def test_cli_collocation_json():
         assert a["t_end"] == b["t_start"]
     assert max(abs(s["t_end"] - t) for s, t in zip(segs, r["switch_times"])) <= TOL
     assert abs(col["mean_velocity"] - r["mean_velocity"]) <= TOL
+
+
+# --------------------------------------------------------------------------
+# mesh adaptation strategies (MeshAdapter's contract, as scipy's methods are tested)
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("adapter", [Equidistribution(), Bisection()],
+                         ids=lambda a: type(a).__name__)
+@pytest.mark.parametrize("point", ["fig2", "fig4c"])                   # E4, E3
+def test_adapters_refine_a_coarse_mesh_to_the_closed_form(point, adapter):
+    """From 2 intervals of 3 points per segment, each adapter doubles NTST until the
+    estimate meets tol; the orbit then matches the oracle, and the estimate is honest."""
+    p = paper_point(point)
+    r = ref(*p)
+    settings = Collocation(ntst=2, ncol=3, tol=1e-9, max_ntst=96)
+    problem = SignatureProblem(VDS, oracle_signature(r))
+    sol = solve_accurate(problem, p, honest_guess(discretize(problem, settings), *p),
+                         settings, adapter)
+    assert max(sol.stats["ntst"]) > 2                         # it had to refine
+    est, true = np.array(sol.stats["error_estimate"]), segment_errors(sol, r, p)
+    assert est.max() <= settings.tol and est.max() >= true.max() / 10, (est, true)
+    et, em, _ = orbit_errors(sol.to_orbit(), r)
+    assert et <= 1e-8 and em <= 1e-8, (et, em)
+
+
+def test_an_adapter_that_breaks_its_contract_is_an_error(fig2):
+    class Backwards(MeshAdapter):
+        def mesh(self, segment, w, ntst):
+            return np.linspace(1, 0, ntst + 1)
+    bvp, p, w0 = fig2
+    settings = Collocation(ntst=2, ncol=3, tol=1e-14, max_ntst=96)
+    problem = bvp.problem
+    with pytest.raises(SolverError, match="Backwards broke its contract on segment 1"):
+        solve_accurate(problem, p, honest_guess(discretize(problem, settings), *p), settings,
+                       Backwards())
+
+
+def test_bisection_keeps_the_old_mesh_points():
+    m = SegmentMesh(2, np.array([0.0, 0.1, 0.5, 1.0]), 3)
+    new = Bisection().mesh(m, None, 6)
+    assert np.array_equal(new[::2], m.mesh) and np.allclose(new[1::2], [0.05, 0.3, 0.75])
+    with pytest.raises(VdbvpError, match="not a multiple of 3"):
+        Bisection().mesh(m, None, 7)

@@ -13,7 +13,8 @@ The public API, in the order a user meets it (see docs/tutorial.md):
 * families of orbits in one parameter: :func:`continue_family`; optima of a named
   output: :func:`optimize`;
 * strategies: :class:`IpoptCorrector`, :class:`NewtonCorrector`,
-  :class:`IllinoisLocator`, :class:`AtlasOptions`, :class:`CompileOptions`;
+  :class:`IllinoisLocator`, :class:`AtlasOptions`, :class:`CompileOptions`,
+  mesh adaptation :class:`Equidistribution` (default) or :class:`Bisection`;
 * results: :class:`Branch`, :class:`SpecialPoint`, :class:`PointKind`,
   :class:`StopReason`, :class:`Curve`; reading a run back: :func:`read_branch`.
 
@@ -27,7 +28,8 @@ _EXPORTS = {
     "HybridSystem": "core.model", "Interval": "core.model", "Periodic": "core.model",
     "periodic_orbit": "core.simulate", "SimOptions": "core.simulate",
     "solve_orbit": "core.bvp", "SignatureProblem": "core.bvp", "discretize": "core.bvp",
-    "Collocation": "core.collocation",
+    "Collocation": "core.collocation", "MeshAdapter": "core.collocation",
+    "Equidistribution": "core.collocation", "Bisection": "core.collocation",
     "floquet": "core.floquet", "monodromy": "core.floquet",
     "admissibility": "core.admissibility",
     "CurveSpec": "core.curves", "CurveKind": "core.curves", "Numerics": "core.curves",

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.sparse.linalg import splu
 
-from .collocation import Collocation, SegmentMesh
+from .collocation import Bisection, Collocation, Equidistribution, MeshAdapter, SegmentMesh
 from ..errors import ParameterError, SignatureError, SolverError
 from .model import HybridSystem
 from .orbit import ISOLATION_TOL, Orbit, Segment, anchor, not_isolated
@@ -531,17 +531,24 @@ def orbit_pieces(orbit: Orbit, problem: SignatureProblem) -> list:
 
 
 # ------------------------------------------------------------------ accuracy
-def refined(bvp: DiscreteBVP, sol: BVPSolution | None = None, factor: int = 2) -> DiscreteBVP:
-    """The same problem on meshes with ``factor`` times the intervals, equidistributed
-    from ``sol`` when given (uniform bisection otherwise)."""
+def refined(bvp: DiscreteBVP, sol: BVPSolution | None = None, factor: int = 2,
+            adapter: MeshAdapter | None = None) -> DiscreteBVP:
+    """The same problem on meshes with ``factor`` times the intervals, placed by
+    ``adapter`` from ``sol`` (default: equidistributed), or bisected without ``sol``."""
+    adapter = adapter or Equidistribution()
     meshes = []
     for i, m in enumerate(bvp.meshes):
         if sol is None:
-            mesh = np.interp(np.linspace(0, m.ntst, factor * m.ntst + 1), np.arange(m.ntst + 1),
-                             m.mesh)
+            mesh = Bisection().mesh(m, None, factor * m.ntst)
         else:
-            mesh = m.equidistributed(np.asarray(bvp.segment_unknowns(sol.w, i)[0]),
-                                     factor * m.ntst)
+            mesh = adapter.mesh(m, np.asarray(bvp.segment_unknowns(sol.w, i)[0]),
+                                factor * m.ntst)
+        mesh = np.asarray(mesh, float)
+        if len(mesh) != factor * m.ntst + 1 or mesh[0] != 0 or mesh[-1] != 1 \
+                or np.any(np.diff(mesh) <= 0):
+            raise SolverError(f"{type(adapter).__name__} broke its contract on segment "
+                              f"{i + 1}: a mesh must be {factor * m.ntst + 1} increasing "
+                              "points from 0 to 1")
         meshes.append(SegmentMesh(m.n, mesh, m.d))
     return DiscreteBVP(bvp.problem, bvp.settings, meshes)
 
@@ -563,11 +570,12 @@ def compare(coarse: BVPSolution, fine: BVPSolution) -> np.ndarray:
 
 
 def solve_accurate(problem: SignatureProblem, params, guess,
-                   settings: Collocation = Collocation()) -> BVPSolution:
+                   settings: Collocation = Collocation(),
+                   adapter: MeshAdapter | None = None) -> BVPSolution:
     """Solve, estimate the error per segment against a solve on bisected meshes, and
-    (with ``settings.adapt``) double NTST on equidistributed meshes until the estimate
-    meets ``settings.tol``. The returned solution carries ``stats['error_estimate']``
-    (per segment) and ``stats['ntst']``."""
+    (with ``settings.adapt``) double NTST on meshes placed by ``adapter`` (default
+    :class:`Equidistribution`) until the estimate meets ``settings.tol``. The returned
+    solution carries ``stats['error_estimate']`` (per segment) and ``stats['ntst']``."""
     bvp = discretize(problem, settings)
     sol = bvp.solve(params, guess)
     while True:
@@ -582,17 +590,18 @@ def solve_accurate(problem: SignatureProblem, params, guess,
             raise SolverError(f"signature {problem.signature}: error estimate {err.max():.2g} "
                               f"> tol {settings.tol:g} with NTST up to {max(ntst)}; raise "
                               f"max_ntst or tol, or use a larger ncol")
-        bvp = refined(bvp, sol)
+        bvp = refined(bvp, sol, adapter=adapter)
         sol = bvp.solve(params, sol)
     sol.stats.update(error_estimate=err.tolist(), ntst=ntst, ncol=settings.ncol)
     return sol
 
 
 def solve_orbit(system: HybridSystem, params: dict, signature: list | None = None,
-                settings: Collocation = Collocation(), guess: Orbit | None = None) -> Orbit:
+                settings: Collocation = Collocation(), guess: Orbit | None = None,
+                adapter: MeshAdapter | None = None) -> Orbit:
     """Periodic orbit by collocation; the simulator supplies signature and guess."""
     from .simulate import periodic_orbit
     guess = guess or periodic_orbit(system, params)
     problem = SignatureProblem(system, signature or guess.signature)
-    sol = solve_accurate(problem, params, guess, settings)
+    sol = solve_accurate(problem, params, guess, settings, adapter)
     return sol.to_orbit()

@@ -15,6 +15,7 @@ for k = 0..NTST-1; the segment's end is the last polynomial at 1.
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass
 
@@ -206,3 +207,37 @@ class SegmentMesh:
             for cj in self.c:
                 parts.append(np.asarray(fn(self.mesh[k] + self.h[k] * cj), float).ravel()[: self.n])
         return np.concatenate(parts)
+
+
+# ------------------------------------------------------------ mesh adaptation
+class MeshAdapter(abc.ABC):
+    """How a segment's mesh is refined when the error estimate misses ``tol``
+    (:func:`vdbvp.core.bvp.solve_accurate`).
+
+    Contract: :meth:`mesh` returns the new mesh of one segment, ``ntst + 1``
+    strictly increasing points from exactly 0 to exactly 1, from that segment's
+    current mesh and unknowns ``w`` alone (so that a refinement is reproducible).
+    """
+
+    @abc.abstractmethod
+    def mesh(self, segment: SegmentMesh, w: np.ndarray, ntst: int) -> np.ndarray:
+        """The new mesh of ``ntst`` intervals."""
+
+
+class Bisection(MeshAdapter):
+    """Each interval cut into equal parts (``ntst`` a multiple of the current NTST):
+    the old mesh points stay; also the reference of the error estimate."""
+
+    def mesh(self, segment: SegmentMesh, w: np.ndarray, ntst: int) -> np.ndarray:
+        if ntst % segment.ntst:
+            raise VdbvpError(f"Bisection: {ntst} intervals are not a multiple of "
+                             f"{segment.ntst}")
+        return np.interp(np.linspace(0, segment.ntst, ntst + 1), np.arange(segment.ntst + 1),
+                         segment.mesh)
+
+
+class Equidistribution(MeshAdapter):
+    """AUTO's rule: the intervals share |y^(d+1)|^(1/(d+1)) equally (the default)."""
+
+    def mesh(self, segment: SegmentMesh, w: np.ndarray, ntst: int) -> np.ndarray:
+        return segment.equidistributed(w, ntst)
