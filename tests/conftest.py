@@ -64,7 +64,10 @@ collocation: {ntst: 5, ncol: 4}
 atlas: {h0: 0.01, h_max: 0.06, max_steps: 40}
 discover: {grid: [2, 2], verify: [4, 2], max_steps: 14}
 """
-TIMINGS = {"wall_time", "time_per_step", "task_time", "engine"}
+# what may differ between two runs of the same results: timings (also the multipliers'
+# cost), the engine, and where the run file lives (a restart needs its folder)
+TIMINGS = {"wall_time", "time_per_step", "task_time", "engine", "seconds", "ms_per_point",
+           "file", "system_dir"}
 
 
 def vdbvp_cli(*args, timeout=600):
@@ -93,8 +96,7 @@ def mini_sweep(mini_file):
 
 
 def without_timings(obj):
-    """A run.json without its timings and engine description (what may differ
-    between engines)."""
+    """A run.json without what may differ between runs of the same results (TIMINGS)."""
     if isinstance(obj, dict):
         return {k: without_timings(v) for k, v in obj.items() if k not in TIMINGS}
     if isinstance(obj, list):
@@ -129,7 +131,7 @@ def assert_same_results(a: Path, b: Path) -> None:
                 for n in [""] + names:
                     fx, gx = (f[n] if n else f), (g[n] if n else g)
                     assert sorted(fx.attrs) == sorted(gx.attrs), (rel, n)
-                    for k in fx.attrs:
+                    for k in set(fx.attrs) - TIMINGS:
                         assert _equal(fx.attrs[k], gx.attrs[k]), (rel, n, k)
                     if isinstance(fx, h5py.Dataset):
                         assert _equal(fx[()], gx[()]), (rel, n)

@@ -432,10 +432,13 @@ def test_family_eps_outputs_and_stability(family_run):
         ref = oracle.periodic_orbit(float(r["eps"]), ALPHA, PHI)
         worst = max(worst, abs(float(r["mean_velocity"]) - ref["mean_velocity"]))
     assert worst < 1e-9, worst
-    # stable everywhere; unknown only at a labelled point (the tangency seen from E3)
+    # stable everywhere; unknown only at the tangency seen from E3, where a segment
+    # vanishes at a fold in eps (one CSV row per label: FP and AS, at one point)
     assert {r["stable"] for r in rows if not r["label"]} == {"true"}
     unknown = [r for r in rows if r["stable"] == ""]
-    assert all(r["label"] == "AS" and r["max_multiplier"] == "" for r in unknown)
+    assert {r["label"] for r in unknown} == {"AS", "FP"}
+    assert all(r["max_multiplier"] == "" for r in unknown)
+    assert all(abs(float(r["eps"]) - ad1_closed_form()) < 1e-8 for r in unknown)
     for r in rows:
         mu = r["max_multiplier"]
         if int(r["piece"]) == 0 and r["label"] != "CS":

@@ -1,5 +1,5 @@
-"""Ctrl-C stops a run within 2 s at any stage, leaving complete files and
-run.json ``status: interrupted`` (real processes, real SIGINT)."""
+"""Ctrl-C (or SIGTERM) stops a run within 2 s at any stage, leaving complete files
+and run.json ``status: interrupted`` (real processes, real signals)."""
 import csv
 import json
 import signal
@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -17,15 +18,15 @@ def _start(*args):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _interrupt(proc, wait_for, timeout=120):
-    """Send SIGINT once ``wait_for()`` holds; return (seconds to exit, stderr)."""
+def _interrupt(proc, wait_for, timeout=120, sig=signal.SIGINT):
+    """Send ``sig`` once ``wait_for()`` holds; return (seconds to exit, stderr)."""
     t_end = time.time() + timeout
     while not wait_for():
         assert proc.poll() is None, proc.communicate()[1]
         assert time.time() < t_end, "the run never reached the stage to interrupt"
         time.sleep(0.05)
     t0 = time.perf_counter()
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     return time.perf_counter() - t0, err
 
@@ -37,10 +38,11 @@ def _record(out):
         return None
 
 
-def test_interrupt_during_continuation(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_interrupt_during_continuation(tmp_path, sig):
     out = tmp_path / "fig8"
     proc = _start("run", "problems/fig8.yaml", "--out", str(out), "--quiet")
-    took, err = _interrupt(proc, lambda: (_record(out) or {}).get("branches"))
+    took, err = _interrupt(proc, lambda: (_record(out) or {}).get("branches"), sig=sig)
     assert proc.returncode == 130 and "interrupted" in err, err
     assert took < 2.0, took
     rec = _record(out)

@@ -462,9 +462,6 @@ def test_curves_are_their_bifurcation(repro, folder):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 9 item 9: ad curves run past their codim-2 points "
-                          "in Figs. 6(b), 7(b), 7(c)")
 @pytest.mark.parametrize("folder", ["fig6/b", "fig7/b", "fig7/c"])
 def test_panel_curves_are_their_bifurcation(repro, folder):
     _, brs = _branches(repro["out"], folder)
@@ -573,8 +570,6 @@ def test_table_exit_status_and_times(repro):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="issue 9 item 9: the Fig. 6 and Fig. 7 curve claims")
 def test_no_check_disagrees(repro):
     assert not [k for k, r in repro["rows"].items() if r["verdict"] == "CHECK DISAGREES"]
 

@@ -220,7 +220,7 @@ def test_surfaces_are_the_planes_run_one_by_one(mini_sweep, tmp_path):
     assert sorted(plane_rows) == ["cs1"]
     assert [s["name"] for s in rec["surfaces"]] == ["cs1"]
     surf = (out / "surface-cs1.csv").read_text().splitlines()
-    assert surf[0] == "slice,eps,alpha,phi,mean_velocity,label,step"
+    assert surf[0] == "slice,eps,alpha,phi,mean_velocity,stable,max_multiplier,label,step"
     assert surf[1:] == [f"{i},{line}" for i, line in plane_rows["cs1"]]
     assert rec["surfaces"][0] == {"name": "cs1", "kind": "crossing_sliding",
                                   "csv": "surface-cs1.csv", "slices": [1, 2],

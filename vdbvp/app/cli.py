@@ -9,7 +9,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from .. import __version__
@@ -333,6 +335,7 @@ def _check_file_target(path: str, suffix: str, what: str) -> None:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _terminate_as_interrupt()
     try:
         rc = args.func(args)
     except VdbvpError as exc:
@@ -345,6 +348,15 @@ def main(argv=None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
     return rc if isinstance(rc, int) else 0
+
+
+def _terminate_as_interrupt() -> None:
+    """SIGTERM (a batch system's stop, ``kill``) ends a run as Ctrl-C does: complete
+    files, run.json ``status: interrupted``, exit 130."""
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, stop)
 
 
 def _one_line(exc: BaseException) -> str:

@@ -196,11 +196,12 @@ class IpoptCorrector(Corrector):
         st = solver.stats()
         check_interrupt(st)
         u = np.asarray(sol["x"]).ravel()
-        res = np.abs(system.residual(u, par))
         ok = st.get("success", False)
-        if ok and not res.max() <= tol:
+        if ok:
+            # always: a point only just inside tol moves margins that vanish together
+            # (a fold where a segment vanishes, family-eps at ad1) enough to flip a sign
             u = polish(u, par, system.G, system.JG)
-            res = np.abs(system.residual(u, par))
+        res = np.abs(system.residual(u, par))
         worst = float(res.max())
         if not ok or not worst <= tol:
             k = int(np.argmax(res))
