@@ -13,9 +13,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _default_sigint():
+    # a test run started in the background (``cmd &``, nohup) ignores SIGINT, and a
+    # child inherits that; the run under test is a foreground command: Ctrl-C reaches it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(*args):
     return subprocess.Popen([sys.executable, "-m", "vdbvp", *args], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)
 
 
 def _interrupt(proc, wait_for, timeout=120, sig=signal.SIGINT):
