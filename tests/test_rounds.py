@@ -67,3 +67,40 @@ def test_a_walks_curves_are_kept_in_order_with_their_continuations(vds):
         [("cs1", None), ("cs2", "cs1"), ("ad1", "cs1")]
     assert [d.record["csv"] for d in kept] == ["cs1.csv", "cs2.csv", "ad1.csv"]
     assert state.tried == 3 and state.failures == ["f1"] and len(state.xys) == 3
+
+
+THIN = """\
+problem: thin
+fixed: {alpha: 0.456}
+plane:
+  x: {name: phi, min: 2.0, max: 2.2}
+  y: {name: eps, min: 0.60, max: 0.74}
+collocation: {ntst: 5, ncol: 4}
+atlas: {h0: 0.01, h_max: 0.06, max_steps: 40}
+discover: {grid: [2, 2], verify: [2, 5], max_steps: 14}
+"""
+
+
+def test_a_change_only_the_fine_grid_sees_is_walked_too(tmp_path):
+    """cs1 (eps = 0.718 at phi = 2 pi/3) lies above both rows of the coarse grid
+    (eps 0.635, 0.705: E4 only) and below the top row of the fine one (0.726: E3). The
+    fine grid's bracket is walked: cs1 is found, nothing is left unexplained."""
+    import json
+
+    from vdbvp.app.runs import run_file
+    from vdbvp.audit import vds_oracle as oracle
+    f = tmp_path / "thin.yaml"
+    f.write_text(THIN)
+    rec = run_file(f, tmp_path / "out", quiet=True)
+    d = rec["discovery"]
+    coarse = {oracle.periodic_orbit(y, 0.456, x)["orbit_type"]
+              for x in (2.05, 2.15) for y in (0.635, 0.705)}
+    assert coarse == {"E4"}                               # no bracket on the coarse grid
+    assert d["types"][-1] == ["E3", "E3"]                 # the fine grid's top row
+    assert [oracle.periodic_orbit(0.726, 0.456, x)["orbit_type"] for x in (2.05, 2.15)] \
+        == ["E3", "E3"]
+    assert [b["kind"] for b in rec["branches"]] == ["crossing_sliding"]
+    assert d["unexplained"] == []
+    rows = (tmp_path / "out" / rec["branches"][0]["csv"]).read_text().splitlines()
+    assert len(rows) > 5 and json.loads((tmp_path / "out" / "run.json").read_text())[
+        "status"] == "complete"

@@ -21,7 +21,10 @@
 4. Completeness, both ways: on a finer verification grid every type change
    must be crossed by a computed curve, and every curve must separate two
    different orbits (checked by simulating on both sides at sample points;
-   an end that does not is trimmed and reported).
+   an end that does not is trimmed and reported). A type change of the fine
+   grid that no curve crosses (a region thinner than a coarse cell) is walked
+   as in 2 (at most FINE_ROUNDS rounds); what is still uncrossed is reported
+   as unexplained.
 """
 
 from __future__ import annotations
@@ -234,6 +237,9 @@ class PlaneGeometry:
                    for c in curves)
 
 
+FINE_ROUNDS = 3            # rounds of walks on the verification grid's unexplained brackets
+
+
 def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Discovery:
     """Find every curve of the run's plane (a RunConfig with ``discover``); see the
     module docstring. Grid rows and walks are tasks of ``engine`` (default: serial);
@@ -251,27 +257,48 @@ def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Disc
         state.used.add(name)
         state.xys.append(xy)
     periodic = plane.period_x is not None
-    todo = brackets(grid, periodic)
-    key = _round_key(grid, periodic, drift)
-    job = cfg.portable()
-    while True:
-        todo = [b for b in todo if not crossed(state.xys, b, plane.period_x)]
-        batch = _round(todo, key)
-        if not batch:
-            break
-        todo = [b for b in todo if b not in batch]
-        names = [f"walk across {b.type_a}|{b.type_b} at ({plane.xn}, {plane.yn}) = "
-                 f"({b.a[0]:.4g}, {b.a[1]:.4g})" for b in batch]
-        for res in engine.map(walk_bracket, [Walk(job, b, drift) for b in batch], names, tick):
-            state.take(res)
+    walks = _Walks(cfg, plane, drift, engine, state, tick)
+    walks.run(brackets(grid, periodic), _round_key(grid, periodic, drift))
     fine = d.verify or (2 * d.grid[0], 2 * d.grid[1])
     verify = type_grid(nx=fine[0], ny=fine[1], **grids)
-    missing = [b for b in brackets(verify, periodic) if not crossed(state.xys, b, plane.period_x)]
+    # a region the coarse grid missed (thinner than its cells): walk the fine grid's
+    # unexplained brackets too, then check again
+    walks.run(walks.uncrossed(brackets(verify, periodic)), _round_key(verify, periodic, drift),
+              max_rounds=FINE_ROUNDS)
+    missing = walks.uncrossed(brackets(verify, periodic))
     missing += brackets(verify, periodic, unknown=True)
     unclassified = [(verify.xs[i], verify.ys[j], e) for (i, j), e in verify.errors.items()]
     unclassified += [(grid.xs[i], grid.ys[j], e) for (i, j), e in grid.errors.items()]
     return Discovery(grid, verify, state.curves, state.failures, missing, unclassified,
                      state.tried, state.separation)
+
+
+class _Walks:
+    """Walks of brackets in rounds: per round the first bracket of each key (a pair of
+    types, or of regions) not crossed yet by a curve found, walked as engine tasks."""
+
+    def __init__(self, cfg, plane: PlaneGeometry, drift, engine, state, tick):
+        self.job, self.plane, self.drift = cfg.portable(), plane, drift
+        self.engine, self.state, self.tick = engine, state, tick
+
+    def uncrossed(self, todo: list) -> list:
+        return [b for b in todo if not crossed(self.state.xys, b, self.plane.period_x)]
+
+    def run(self, todo: list, key, max_rounds: int | None = None) -> None:
+        p = self.plane
+        rounds = 0
+        while max_rounds is None or rounds < max_rounds:
+            rounds += 1
+            todo = self.uncrossed(todo)
+            batch = _round(todo, key)
+            if not batch:
+                return
+            todo = [b for b in todo if b not in batch]
+            names = [f"walk across {b.type_a}|{b.type_b} at ({p.xn}, {p.yn}) = "
+                     f"({b.a[0]:.4g}, {b.a[1]:.4g})" for b in batch]
+            for res in self.engine.map(walk_bracket, [Walk(self.job, b, self.drift)
+                                                      for b in batch], names, self.tick):
+                self.state.take(res)
 
 
 def _drift_output(system) -> str:
