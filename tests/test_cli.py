@@ -51,7 +51,11 @@ def test_fig2_json():
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out) == {"system", "parameters", "signature", "orbit_type", "segments",
-                        "mean_velocity", "outputs", "method"}
+                        "mean_velocity", "outputs", "method", "floquet", "stable",
+                        "max_multiplier", "floquet_status", "floquet_message",
+                        "floquet_method", "trivial_multiplier"}
+    # a stick phase forgets the velocity: the one non-trivial multiplier is exactly 0
+    assert out["floquet"] == [[0.0, 0.0]] and out["stable"] is True
     assert out["system"] == "vds"
     assert out["signature"] == ["I1", "I3", "I4", "I5"]
     assert out["orbit_type"] == "E4"
@@ -296,3 +300,39 @@ def test_read_only_output_folder_is_refused_before_work(tmp_path):
     assert r.returncode == 2 and r.stdout == "", r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "read-only file system" in r.stderr
     assert time.perf_counter() - t0 < 10
+
+
+def test_orbit_multiplier_of_a_stick_free_orbit_is_its_closed_form():
+    """E6 (eps = 0.2, phi = 2 pi/3): the multiplier is dP/dv0 of the period map, the
+    product of the accelerations after/before each velocity reversal (oracle)."""
+    import math
+
+    from vdbvp.audit import vds_oracle as oracle
+    eps, alpha, phi = 0.2, 0.456, 2 * math.pi / 3
+    ref = oracle.periodic_orbit(eps, alpha, phi)
+    mu = 1.0
+    for (m0, _, t), (m1, *_rest) in zip(ref["segments"], ref["segments"][1:]):
+        if m0 != m1:
+            fr = eps * oracle.f_n(t, alpha, phi)
+            acc = {"forward": math.sin(t) - fr, "backward": math.sin(t) + fr}
+            mu *= acc[m1] / acc[m0]
+    for method in ("simulation", "collocation"):
+        r = run("orbit", "--eps", "0.2", "--alpha", "0.456", "--phi", "2*pi/3", "--json",
+                "--method", method)
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout)
+        assert out["orbit_type"] == "E6" and out["floquet_status"] == "ok"
+        assert out["floquet"] == [[pytest.approx(mu, abs=1e-9), 0.0]]
+        assert out["stable"] is True
+    text = run("orbit", "--eps", "0.2", "--alpha", "0.456", "--phi", "2*pi/3").stdout
+    assert f"Floquet multipliers: {mu:.6f}"[:30] in text and "stable" in text
+
+
+@pytest.mark.parametrize("problem", ["family-eps", "sweep-alpha", "optimize-drift"])
+def test_runs_with_png_figures_only_refuse_pdf_before_any_work(problem, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["run", str(ROOT / "problems" / f"{problem}.yaml"), "--out", str(out),
+                 "--format", "pdf", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "draws its figures as PNG only, not pdf" in err and len(err.splitlines()) == 1
+    assert not out.exists()

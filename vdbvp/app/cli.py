@@ -274,14 +274,22 @@ def _cmd_orbit(args) -> None:
     if args.plot:
         from .plot import plot_orbit
         plot_orbit(orbit, args.plot, periods=args.periods)
-    if args.json:
-        print(json.dumps({**orbit.as_dict(), "system": ref}, indent=2))  # the reference given
+    from ..core.floquet import floquet
+    fl = floquet(orbit)               # a failure is status failed and stable null, said
+    if args.json:                     # "system": the reference given
+        print(json.dumps({**orbit.as_dict(), **fl.as_json(), "system": ref}, indent=2))
+        return
+    point = " ".join(f"{k}={v:.6g}" for k, v in params.items())
+    print(f"{ref} {point}: {orbit.orbit_type} {{{', '.join(orbit.signature)}}}, "
+          + ", ".join(f"{k.replace('_', ' ')} {v:.10g}" for k, v in orbit.outputs.items()))
+    for s in orbit.segments:
+        print(f"  {s.triplet or '?':4s} {s.mode:9s} t = {s.t_start:.12f} .. {s.t_end:.12f}")
+    if fl.ok:
+        mus = ", ".join(f"{m.real:.10g}" + (f"{m.imag:+.10g}i" if m.imag else "")
+                        for m in fl.multipliers) or "none"
+        print(f"  Floquet multipliers: {mus}; {'stable' if fl.stable else 'not stable'}")
     else:
-        point = " ".join(f"{k}={v:.6g}" for k, v in params.items())
-        print(f"{ref} {point}: {orbit.orbit_type} {{{', '.join(orbit.signature)}}}, "
-              + ", ".join(f"{k.replace('_', ' ')} {v:.10g}" for k, v in orbit.outputs.items()))
-        for s in orbit.segments:
-            print(f"  {s.triplet or '?':4s} {s.mode:9s} t = {s.t_start:.12f} .. {s.t_end:.12f}")
+        print(f"  Floquet multipliers unknown: {fl.message}")
 
 
 def orbit_parameters(args):

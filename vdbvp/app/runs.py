@@ -65,8 +65,10 @@ def run_file(path, out_dir=None, quiet: bool = False, engine: Engine | None = No
     ``engine`` runs the parallel parts (default: serial); the caller closes it. Figures
     are written in each of ``formats`` (png, pdf, svg)."""
     cfg = load_run(path)
-    if cfg.optimize and set(formats) != {"png"}:
-        raise RunError(f"{cfg.file}: an optimize run draws its figure as PNG only, "
+    png_only = "optimize" if cfg.optimize else "families" if cfg.families else \
+        "sweep" if cfg.sweep else None
+    if png_only and set(formats) != {"png"}:
+        raise RunError(f"{cfg.file}: a {png_only} run draws its figures as PNG only, "
                        f"not {', '.join(f for f in formats if f != 'png')}")
     out = check_path(out_dir if out_dir is not None else Path("runs") / cfg.problem)
     engine = engine or SerialEngine()
