@@ -728,7 +728,12 @@ def test_cli_collocation_json():
     col = _cli(*args, "--method", "collocation")
     sim_out = _cli(*args)
     assert set(col) == set(sim_out) == {"system", "parameters", "signature", "orbit_type",
-                                        "segments", "mean_velocity", "outputs", "method"}
+                                        "segments", "mean_velocity", "outputs", "method",
+                                        "floquet", "stable", "max_multiplier",
+                                        "floquet_status", "floquet_message",
+                                        "floquet_method", "trivial_multiplier"}
+    assert col["floquet_method"] == "collocation" and sim_out["floquet_method"] == "variational"
+    assert col["floquet"] == sim_out["floquet"] == [[0.0, 0.0]]   # E4 has a stick phase
     assert col["method"] == "collocation" and sim_out["method"] == "simulation"
     assert col["signature"] == FIG2 and col["orbit_type"] == "E4"
     assert col["parameters"] == sim_out["parameters"]
