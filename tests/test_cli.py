@@ -308,14 +308,7 @@ def test_orbit_multiplier_of_a_stick_free_orbit_is_its_closed_form():
     import math
 
     from vdbvp.audit import vds_oracle as oracle
-    eps, alpha, phi = 0.2, 0.456, 2 * math.pi / 3
-    ref = oracle.periodic_orbit(eps, alpha, phi)
-    mu = 1.0
-    for (m0, _, t), (m1, *_rest) in zip(ref["segments"], ref["segments"][1:]):
-        if m0 != m1:
-            fr = eps * oracle.f_n(t, alpha, phi)
-            acc = {"forward": math.sin(t) - fr, "backward": math.sin(t) + fr}
-            mu *= acc[m1] / acc[m0]
+    mu = oracle.e6_multiplier(0.2, 0.456, 2 * math.pi / 3)
     for method in ("simulation", "collocation"):
         r = run("orbit", "--eps", "0.2", "--alpha", "0.456", "--phi", "2*pi/3", "--json",
                 "--method", method)

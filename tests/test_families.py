@@ -78,16 +78,7 @@ def ad1_closed_form(alpha=ALPHA, phi=PHI):
 
 
 def e6_multiplier(eps):
-    """prod a_after / a_before over the v = 0 crossings of the oracle's E6 orbit."""
-    ref = oracle.periodic_orbit(eps, ALPHA, PHI)
-    assert ref["orbit_type"] == "E6"
-    prod = 1.0
-    for (m0, _, t), (m1, *_) in zip(ref["segments"], ref["segments"][1:]):
-        if m0 != m1:
-            fr = eps * oracle.f_n(t, ALPHA, PHI)
-            acc = {"forward": math.sin(t) - fr, "backward": math.sin(t) + fr}
-            prod *= acc[m1] / acc[m0]
-    return prod
+    return oracle.e6_multiplier(eps, ALPHA, PHI)
 
 
 def oracle_period_map_slope(eps, h=1e-6):

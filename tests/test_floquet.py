@@ -73,16 +73,8 @@ def test_vds_stick_orbit_is_superstable(eps, phi):
 
 
 def _e6_closed_form(eps, alpha, phi):
-    """prod a_after / a_before over the v = 0 crossings of the oracle's orbit; v0."""
-    ref = oracle.periodic_orbit(eps, alpha, phi)
-    assert ref["orbit_type"] == "E6"
-    prod = 1.0
-    for (m0, _, t), (m1, *_rest) in zip(ref["segments"], ref["segments"][1:]):
-        if m0 != m1:
-            fr = eps * oracle.f_n(t, alpha, phi)
-            acc = {"forward": math.sin(t) - fr, "backward": math.sin(t) + fr}
-            prod *= acc[m1] / acc[m0]
-    return prod, ref["v0"]
+    """The oracle's multiplier (product of acceleration ratios at the reversals); v0."""
+    return oracle.e6_multiplier(eps, alpha, phi), oracle.periodic_orbit(eps, alpha, phi)["v0"]
 
 
 def _oracle_period_map(v0, p):

@@ -447,3 +447,19 @@ def margins(eps, alpha, phi, orbit=None):
             out.append(Margin("adding_sliding", value, t, f"{name}, at rest"))
     out.append(Margin("zero_drift", float(orbit["mean_velocity"]), np.nan, "mean velocity"))
     return out
+
+
+def e6_multiplier(eps, alpha, phi):
+    """The Floquet multiplier dP/dv0 of a stick-free (E6) orbit: the velocity's
+    variation is carried through each slip and scaled at every reversal v = 0 by the
+    ratio of the accelerations after and before it (the saltation of v)."""
+    ref = periodic_orbit(eps, alpha, phi)
+    if ref["orbit_type"] != "E6":
+        raise ValueError(f"({eps}, {alpha}, {phi}) is {ref['orbit_type']}, not E6")
+    prod = 1.0
+    for (m0, _, t), (m1, *_rest) in zip(ref["segments"], ref["segments"][1:]):
+        if m0 != m1:          # slip accelerations: h_f in forward, h_b in backward slip
+            acc = {"forward": float(h_f(t, eps, alpha, phi)),
+                   "backward": float(h_b(t, eps, alpha, phi))}
+            prod *= acc[m1] / acc[m0]
+    return prod
