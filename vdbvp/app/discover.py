@@ -263,9 +263,9 @@ def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Disc
     verify = type_grid(nx=fine[0], ny=fine[1], **grids)
     # a region the coarse grid missed (thinner than its cells): walk the fine grid's
     # unexplained brackets too, then check again
-    walks.run(walks.uncrossed(brackets(verify, periodic)), _round_key(verify, periodic, drift),
-              max_rounds=FINE_ROUNDS)
-    missing = walks.uncrossed(brackets(verify, periodic))
+    changes = brackets(verify, periodic)
+    walks.run(changes, _round_key(verify, periodic, drift), max_rounds=FINE_ROUNDS)
+    missing = walks.uncrossed(changes)
     missing += brackets(verify, periodic, unknown=True)
     unclassified = [(verify.xs[i], verify.ys[j], e) for (i, j), e in verify.errors.items()]
     unclassified += [(grid.xs[i], grid.ys[j], e) for (i, j), e in grid.errors.items()]

@@ -641,10 +641,9 @@ def region_samples(record: dict, out_dir, system, drift: str | None = None) -> l
         kind, error = classify(system, dict(record["fixed"], **{xn: x, yn: y}), drift)
         out.append({"x": x, "y": y, "type": kind, **({"error": error} if error else {})})
     return out
+
+
 # ------------------------------------------------------------------ sweeps
-AXIS_NAMES = {"phi": "φ", "eps": "ε", "alpha": "α"}
-
-
 def _pieces(x, period):
     """Index runs of a curve, cut where a periodic x wraps."""
     if not period or len(x) < 2:
@@ -665,7 +664,7 @@ def plot_sweep(cfg, per_slice: list, surfaces: list, chains: list, path, path_3d
     period = getattr(var_x.domain, "period", None)
     norm = Normalize(min(sw.values), max(sw.values))
     cmap = plt.get_cmap("viridis")
-    label = {n: AXIS_NAMES.get(n, n) for n in (xn, yn, sw.parameter)}
+    label = {n: display_name(n) for n in (xn, yn, sw.parameter)}
     title = f"{cfg.title or cfg.problem}: {len(sw.values)} slices in {label[sw.parameter]}"
 
     fig, ax = plt.subplots(figsize=(8.5, 5.6))
@@ -689,8 +688,8 @@ def plot_sweep(cfg, per_slice: list, surfaces: list, chains: list, path, path_3d
     for s in surfaces:
         _surface_mesh(ax3, s, xn, yn, sw.values, period)
     for a in (ax, ax3):
-        if period:
-            _angle_ticks(a, cfg.plane.x.min, cfg.plane.x.max)
+        if period and cfg.plane.x.min == 0:       # as the plane figures do
+            _pi_ticks(a, cfg.plane.x.max)
         a.set_xlim(cfg.plane.x.min, cfg.plane.x.max)
         a.set_ylim(cfg.plane.y.min, cfg.plane.y.max)
         a.set_xlabel(label[xn])
@@ -709,16 +708,6 @@ def plot_sweep(cfg, per_slice: list, surfaces: list, chains: list, path, path_3d
         with atomic_path(p) as tmp:
             f.savefig(tmp, dpi=110, format="png")
         plt.close(f)
-
-
-def _angle_ticks(ax, lo: float, hi: float) -> None:
-    """Multiples of pi/2 as ticks, where the axis shows at least three of them."""
-    k = np.arange(np.ceil(lo / (np.pi / 2) - 1e-9), np.floor(hi / (np.pi / 2) + 1e-9) + 1)
-    if len(k) < 3:
-        return
-    names = {0: "0", 1: "π/2", 2: "π", 3: "3π/2", 4: "2π"}
-    ax.set_xticks(k * np.pi / 2)
-    ax.set_xticklabels([names.get(int(i), f"{int(i)}π/2") for i in k])
 
 
 def _surface_mesh(ax3, surface, xn, yn, values, period, m: int = 40) -> None:

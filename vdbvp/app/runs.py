@@ -23,7 +23,6 @@ curve is on disk (CSV, HDF5 group, run.json entry) before the next starts, so
 
 from __future__ import annotations
 
-import csv
 import sys
 import time
 from dataclasses import dataclass
@@ -38,7 +37,7 @@ from .config import RunConfig, load_run
 from .curvedata import CurveData, append_h5_image, curve_data
 from .engine import Engine, SerialEngine
 from .outdir import OutputFolder, check_path, remove_results
-from .outputs import csv_text
+from .outputs import csv_text, read_rows
 from .provenance import versions
 
 
@@ -446,9 +445,8 @@ class _Recorder:
             path = self.folder.file(b["name"], ".csv")
             if not path.exists():
                 continue
-            with open(path, newline="") as f:
-                rows = list(csv.DictReader(f))
-            xs, ys = (np.array([float(r[ax]) for r in rows]) for ax in self.cfg.plane.names)
+            rows = read_rows(path)
+            xs, ys = (np.array([r[ax] for r in rows], float) for ax in self.cfg.plane.names)
             done[b["name"]] = (xs, ys)
             self.record["branches"].append(b)
             self.next_lab += len(b.get("special_points", []))
