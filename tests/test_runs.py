@@ -408,7 +408,12 @@ def test_zero_drift_curve_through_fig9c(fig8):
             and min(fig8.columns(n, "eps")[0]) <= e9 <= max(fig8.columns(n, "eps")[0])]
     assert hits == ["zd1-E4"], hits
     eps_c, phi_c = fig8.columns("zd1-E4", "eps", "phi")
-    assert np.all(np.diff(eps_c) > 0)
+    # the branch ends where a fold and a CS point coincide: two located points that
+    # differ by rounding (either sign); monotonic otherwise
+    assert np.all(np.diff(eps_c) > -1e-12)
+    keep = np.r_[True, np.diff(eps_c) > 1e-12]
+    assert keep.sum() >= len(eps_c) - 1
+    eps_c, phi_c = eps_c[keep], phi_c[keep]
     phi_curve = float(CubicSpline(eps_c, phi_c)(e9))
     phi_oracle = brentq(lambda p: mean_velocity(e9, p), 1.10, 1.12, xtol=1e-15)
     REPORT["item3 Fig. 9(c)"] = (f"curve phi(0.4271) = {phi_curve:.10f}, oracle {phi_oracle:.10f}"

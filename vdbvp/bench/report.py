@@ -70,9 +70,9 @@ def _breakdown(b) -> list:
     lines = [f"One extra run of {b['config']} with timers around its parts (CPU ms per step; "
              "the timers add a little):", "", "| part | ms per step |", "|---|---|"]
     lines += [f"| {k} | {v:.3f} |" for k, v in b["ms_per_step"].items()]
-    return lines + ["", "The margin monitors and the C2 monitor are the continuation's own "
-                    "(`Continuation.margins`, `params_of`, the entrance-rate function of "
-                    "`curves._guard`): each new point costs CasADi calls from Python there."]
+    return lines + ["", "The monitors (admissibility margins, the C2 entrance rate, the "
+                    "Floquet multipliers when watched) are evaluated on fixed buffers, one "
+                    "call per point each; the rest of a step is the atlas's own Python."]
 
 
 def markdown(results: dict, runs: list, sweep: list) -> str:

@@ -19,6 +19,7 @@ from .admissibility import MarginKey, NodeMargins, point_kind
 from .atlas import Atlas, AtlasOptions, Manifold, Monitor
 from .bvp import BVPSolution, SignatureProblem, discretize
 from .collocation import Collocation
+from .compiled import compiled_function
 from .conditions import View
 from .model import Periodic
 from .results import Branch, Point, PointKind
@@ -64,6 +65,10 @@ class Continuation:
         p_full = ca.vertcat(*[self.p_sym_free[self.free.index(n)] if n in self.free
                               else self.fixed[n] for n in sysm.parameter_names])
         self._p_full_fn = ca.Function("pfull", [self.p_sym_free], [p_full])
+        # the same map in numpy: a CasADi call from Python costs more than a step's Newton
+        names = sysm.parameter_names
+        self._p_base = np.array([np.nan if n in self.free else self.fixed[n] for n in names])
+        self._p_free = np.array([names.index(n) for n in self.free], int)
         self.u_sym = ca.vertcat(bvp.w_sym, self.p_sym_free)
         G = ca.Function("G", [bvp.w_sym, bvp.p_sym], [ca.vertcat(bvp.F_expr, *extra)])
         rows = [c.name for c, e in zip(self.conditions, extra) for _ in range(e.numel())]
@@ -101,7 +106,9 @@ class Continuation:
 
     # ---- u <-> solutions
     def params_of(self, u: np.ndarray) -> np.ndarray:
-        return np.asarray(self._p_full_fn(u[self.bvp.nw:])).ravel()
+        p = self._p_base.copy()
+        p[self._p_free] = u[self.bvp.nw:]
+        return p
 
     def param_dict(self, u: np.ndarray) -> dict:
         return dict(zip(self.problem.system.parameter_names, map(float, self.params_of(u))))
@@ -123,12 +130,16 @@ class Continuation:
     def output(self, name: str, u: np.ndarray) -> float:
         """A named output of the system at u (mean over the period, max or min)."""
         if name not in self._outputs:
-            expr = self.bvp.output_expr(name)
-            f = ca.Function(f"out_{name}", [self.bvp.w_sym, self.bvp.p_sym], [expr])
-            p_full = self._p_full_fn(self.p_sym_free)
-            self._outputs[name] = ca.Function(f"out_u_{name}", [self.u_sym],
-                                              [f(self.bvp.w_sym, p_full)])
+            self._outputs[name] = self.function_of_u(f"out_{name}", self.bvp.output_expr(name))
         return float(self._outputs[name](u))
+
+    def function_of_u(self, name: str, expr):
+        """``expr`` of (w, p) as a float-valued Python function of u, on fixed buffers
+        (monitors call it at every point)."""
+        f = compiled_function(ca.Function(name, [self.bvp.w_sym, self.bvp.p_sym],
+                                          [ca.densify(ca.SX(expr))]))
+        nw = self.bvp.nw
+        return lambda u: float(f(u[:nw], self.params_of(u))[0][0])
 
     # ---- monitors
     def mode_of(self, segment: int) -> str:

@@ -34,7 +34,7 @@ from scipy.sparse.linalg import spsolve
 from ..errors import SolverError, VdbvpError
 from .compiled import CompileOptions
 from .kernel import Kernel
-from .solvers import check_interrupt, polish, square_nlpsol
+from .solvers import check_interrupt, square_nlpsol
 
 DEFAULT_NATIVE = CompileOptions()      # the native LU only: built once per machine
 
@@ -130,6 +130,25 @@ class ArclengthSystem:
                                  f"(residual {res:.3g} after {it} iterations)")
         return u, it
 
+    def polish(self, u: np.ndarray, par: np.ndarray, steps: int = 2) -> np.ndarray:
+        """Newton steps on G while each cuts the residual tenfold (as
+        :func:`~vdbvp.core.solvers.polish`, on the buffers and LU of this system; the
+        last LU may serve the next tangent)."""
+        try:
+            r = self.factor(u, par)
+        except CorrectorError:
+            return u
+        for _ in range(steps):
+            try:
+                u_new = u - self.solve(r)
+            except CorrectorError:
+                break
+            r_new = self.residual(u_new, par)
+            if not np.all(np.isfinite(r_new)) or np.abs(r_new).max() > 0.1 * np.abs(r).max():
+                break
+            u, r = u_new, r_new
+        return u
+
     def norm(self, v: np.ndarray) -> float:
         return math.sqrt(float(v @ (self.weights * v)))
 
@@ -200,7 +219,7 @@ class IpoptCorrector(Corrector):
         if ok:
             # always: a point only just inside tol moves margins that vanish together
             # (a fold where a segment vanishes, family-eps at ad1) enough to flip a sign
-            u = polish(u, par, system.G, system.JG)
+            u = system.polish(u, par)
         res = np.abs(system.residual(u, par))
         worst = float(res.max())
         if not ok or not worst <= tol:

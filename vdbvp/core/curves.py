@@ -244,11 +244,9 @@ def _guard(two: Continuation, u0: np.ndarray, cond: Condition, grace: int = 2) -
     side = sysm.sliding_side(cond.event)
     rate = (side[1] if side else 1) * ca.jtimes(sysm.events[cond.event], sysm.y,
                                                 sysm.modes[mode])
-    f = ca.Function("rate", [bvp.w_sym, bvp.p_sym],
-                    [ca.substitute(rate, sysm.y, bvp.start_expr(piece))])
-    two.watch(f"d{cond.event}/dt at the start of segment {cond.segment}",
-              lambda u: float(f(u[: bvp.nw], two.params_of(u))), PointKind.C2, terminal=True,
-              source=cond)
+    f = two.function_of_u("rate", ca.substitute(rate, sysm.y, bvp.start_expr(piece)))
+    two.watch(f"d{cond.event}/dt at the start of segment {cond.segment}", f, PointKind.C2,
+              terminal=True, source=cond)
 
 
 def _watch_user_values(two: Continuation, spec: CurveSpec) -> None:

@@ -44,10 +44,12 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
+from scipy.sparse import csc_matrix
 from scipy.sparse.linalg import splu
 
 from ..errors import VdbvpError
 from .bvp import BVPSolution
+from .compiled import compiled_function
 from .model import HybridSystem
 from .orbit import Orbit
 from .pyfun import python_function
@@ -170,16 +172,22 @@ class Floquet:
 
 # ------------------------------------------------------------ compiled pieces
 class _Compiled:
-    """CasADi functions of a system that the monodromy needs, built once per system."""
+    """The system's functions that the monodromy needs, built once per system.
+
+    ``f``, ``grad`` and ``reset`` are plain Python functions (:func:`python_function`):
+    a CasADi call from Python costs ~25 us, and a point's monodromy makes a dozen
+    of these small calls.
+    """
 
     def __init__(self, system: HybridSystem):
         y, p = system.y, system.p
         n = y.numel()
         self.n, self.p_sym, self._coll = n, p, {}
-        self.f = {m: ca.Function(f"f_{m}", [y, p], [rhs]) for m, rhs in system.modes.items()}
-        self.grad = {e: ca.Function(f"dh_{e}", [y, p], [ca.jacobian(h, y)])
+        self.f = {m: _fast(ca.Function(f"f_{m}", [y, p], [rhs]))
+                  for m, rhs in system.modes.items()}
+        self.grad = {e: _fast(ca.Function(f"dh_{e}", [y, p], [ca.jacobian(h, y)]))
                      for e, h in system.events.items()}
-        self.reset = {r: ca.Function(f"g_{r}", [y, p], [g, ca.jacobian(g, y)])
+        self.reset = {r: _fast(ca.Function(f"g_{r}", [y, p], [g, ca.jacobian(g, y)]))
                       for r, g in system.resets.items()}
         self.sliding = _sliding_surfaces(system)
         Phi = ca.SX.sym("Phi", n, n)
@@ -189,19 +197,23 @@ class _Compiled:
             dz = ca.vertcat(rhs, ca.vec(ca.mtimes(ca.jacobian(rhs, y), Phi)))
             self._aug[m] = (ca.Function(f"var_{m}", [z, p], [dz]), None)
 
-    def collocation_jacobian(self, mesh, mode: str):
-        """(w, T, p) -> dR/dw of a segment's collocation equations, and the constant
-        d y(1)/dw; kept per mesh, as meshes change rarely along a branch."""
+    def reset_map(self, reset: str, y, p) -> tuple:
+        """(y+, G_y) of a reset."""
+        g, G = self.reset[reset](y, p)
+        return _vec(g), np.asarray(G, float).reshape(self.n, self.n, order="F")
+
+    def collocation_jacobian(self, mesh, mode: str) -> "_SegmentJacobian":
+        """dR/dw of a segment's collocation equations; kept per mesh, as meshes change
+        rarely along a branch."""
         key = (mode, mesh.n, mesh.d, mesh.mesh.tobytes())
         if key not in self._coll:
             if len(self._coll) >= 64:
                 self._coll.pop(next(iter(self._coll)))
-            w, T = ca.SX.sym("w", mesh.nvar), ca.SX.sym("T")
-            R = ca.vertcat(*mesh.residuals(w, T, self.p_sym, self.f[mode]))
-            JR = ca.Function("JR", [w, T, self.p_sym], [ca.jacobian(R, w)])
-            E = ca.Function("E", [w], [ca.jacobian(mesh.end(w), w)])(np.zeros(mesh.nvar))
-            self._coll[key] = (JR, np.asarray(E.full()))
+            self._coll[key] = _SegmentJacobian(mesh, self.f_sym(mode), self.p_sym)
         return self._coll[key]
+
+    def f_sym(self, mode: str) -> ca.Function:
+        return self.f[mode].casadi
 
     def variational(self, mode: str):
         fn, fast = self._aug[mode]
@@ -209,6 +221,47 @@ class _Compiled:
             fast = python_function(fn)
             self._aug[mode] = (fn, fast)
         return fast
+
+
+def _fast(fn: ca.Function):
+    """``fn`` as a Python function with ``.casadi`` kept (CasADi's own as a fallback)."""
+    fast = python_function(fn)
+    if fast is fn:
+        def call(*args, fn=fn):
+            out = fn(*args)
+            return tuple(_vec(o) for o in out) if isinstance(out, tuple) else _vec(out)
+        call.casadi = fn
+        return call
+    return fast
+
+
+class _SegmentJacobian:
+    """dR/dw of one segment's collocation equations on fixed buffers, and the constant
+    d y(1)/dw. Small segments are solved dense (a sparse factorisation's set-up
+    costs more than the solve there), large ones with SuperLU."""
+
+    DENSE_MAX = 400                 # unknowns of a segment solved dense
+
+    def __init__(self, mesh, f, p_sym):
+        w, T = ca.SX.sym("w", mesh.nvar), ca.SX.sym("T")
+        R = ca.vertcat(*mesh.residuals(w, T, p_sym, f))
+        JR = ca.Function("JR", [w, T, p_sym], [ca.jacobian(R, w)])
+        self.fn = compiled_function(JR)
+        sp = JR.sparsity_out(0)
+        self.shape = (sp.size1(), sp.size2())
+        self.rows, self.cols = np.asarray(sp.get_triplet()[0]), np.asarray(sp.get_triplet()[1])
+        self.colind, self.row = np.asarray(sp.colind()), np.asarray(sp.row())
+        self.E = np.asarray(ca.Function("E", [w], [ca.jacobian(mesh.end(w), w)])(
+            np.zeros(mesh.nvar)).full())
+
+    def __call__(self, ws, T, p):
+        """The Jacobian at (ws, T, p): a dense array, or CSC for a large segment."""
+        nz = self.fn(ws, T, p)[0]
+        if self.shape[1] <= self.DENSE_MAX:
+            J = np.zeros(self.shape)
+            J[self.rows, self.cols] = nz
+            return J
+        return csc_matrix((nz.copy(), self.row, self.colind), shape=self.shape)
 
 
 def _sliding_surfaces(system: HybridSystem) -> dict:
@@ -266,8 +319,7 @@ def _jump(system, comp, p, i, mode, event, reset, y_end, next_mode, label) -> Ju
     n = comp.n
     if event in comp.grad and reset in comp.reset:
         grad = _vec(comp.grad[event](y_end, p))
-        y_plus, G_y = comp.reset[reset](y_end, p)
-        y_plus, G_y = _vec(y_plus), np.asarray(G_y, float)
+        y_plus, G_y = comp.reset_map(reset, y_end, p)
     elif (event, reset) == ("section", "section") and system.phase_index is not None:
         k, period = system.phase_index, system.period(p)   # the cut at a multiple of the period
         grad = -np.eye(n)[k]
@@ -310,15 +362,19 @@ def _collocation_transfer(comp: _Compiled, mesh, mode: str, ws, T: float, p,
     theorem: dw_rest = -R_rest^-1 R_0 dy0), and y(1) is linear in w.
     """
     n = mesh.n
-    JR_fn, E = comp.collocation_jacobian(mesh, mode)
-    JR = JR_fn(ws, T, p).sparse().tocsc()
-    if JR.shape != (mesh.nvar - n, mesh.nvar):
-        raise MonodromyError(f"{label}: {JR.shape[0]} collocation equations for "
+    jac = comp.collocation_jacobian(mesh, mode)
+    if jac.shape != (mesh.nvar - n, mesh.nvar):
+        raise MonodromyError(f"{label}: {jac.shape[0]} collocation equations for "
                              f"{mesh.nvar - n} free unknowns")
+    JR = jac(ws, T, p)
     try:
-        X = -splu(JR[:, n:]).solve(JR[:, :n].toarray())
-    except RuntimeError as err:
+        if isinstance(JR, np.ndarray):
+            X = -np.linalg.solve(JR[:, n:], JR[:, :n])
+        else:
+            X = -splu(JR[:, n:]).solve(JR[:, :n].toarray())
+    except (RuntimeError, np.linalg.LinAlgError) as err:
         raise MonodromyError(f"{label}: the collocation Jacobian is singular ({err})") from None
+    E = jac.E
     return E[:, :n] + E[:, n:] @ X
 
 
