@@ -153,6 +153,7 @@ class Continuation:
         that step on); without grace it is taken to be the one the conditions
         hold at zero. ``exclude``: margin keys not to watch (held by a condition).
         """
+        shared = self._margin_values      # one bound method: the atlas calls it once per point
         for key, m in self.margins(u0).items():
             zero = abs(m.value) < held_tol
             if not np.isfinite(m.value) or key in exclude or (zero and not grace):
@@ -160,11 +161,15 @@ class Continuation:
             self.manifold.monitors.append(Monitor(
                 f"{key} ({m.triplet})", lambda u, key=key: self._margin_value(u, key),
                 point_kind(self.problem.system, key, self.mode_of(key.segment)),
-                terminal=self.stop_on_inadmissible, grace=grace if zero else 0, source=key))
+                terminal=self.stop_on_inadmissible, grace=grace if zero else 0, source=key,
+                vector=(shared, self._node_margins.index[key])))
 
     def _margin_value(self, u, key: MarginKey) -> float:
-        m = self.margins(u).get(key)
-        return float("nan") if m is None else m.value
+        return self.margins(u).value(key)
+
+    def _margin_values(self, u) -> list:
+        """Every margin at u, NaN where absent: the monitors' shared vector."""
+        return self.margins(u).flat
 
     def watch(self, name: str, fn, kind: PointKind, value: float = 0.0,
               terminal: bool = False, source=None) -> None:
