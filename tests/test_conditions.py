@@ -75,3 +75,18 @@ def test_adding_sliding_splits_the_segment():
     labels = [b.name for b in c.bvp.equations]
     assert any("seg1a->seg1b: continuity at the cut" in n for n in labels)
     assert np.isfinite(c.bvp.nw)
+
+
+def test_a_crossing_holds_the_duration_of_a_stick_it_enters_on_its_exit_surface():
+    """cs1 located from the E3 side: h_b = 0 at the start of the stick I2, which ends at
+    h_b = 0 too, so I2 lasts 0 all along the curve; its duration is held with the
+    guard (watched, its rounding noise stopped the curve at random points). From
+    the E4 side segment 3 is the backward slip (ends at h): only the guard."""
+    from vdbvp.core.admissibility import MarginKey, MarginKind
+    e3 = SignatureProblem(VDS, ["I1", "I3", "I2", "I4", "I5"])
+    held = C.crossing_sliding(3, "h_b").held_margins(e3)
+    assert held == {MarginKey(2, MarginKind.GUARD, "forward -> stick"),
+                    MarginKey(3, MarginKind.DURATION)}
+    e4 = SignatureProblem(VDS, ["I1", "I3", "I4", "I5"])
+    assert C.crossing_sliding(3, "h_b").held_margins(e4) == \
+        {MarginKey(2, MarginKind.GUARD, "forward -> backward")}

@@ -111,14 +111,20 @@ class Condition:
 
     def held_margins(self, problem) -> set:
         """The admissibility margins this condition holds at zero (not to be watched):
-        a crossing or switching condition at a segment boundary holds its guard."""
+        a crossing or switching condition at a segment boundary holds its guard, and
+        the duration of the segment it starts when that segment ends on the same
+        event (a stick entered on its exit surface: its duration is zero all along
+        the curve, and watching it would stop the curve at rounding noise)."""
         from .admissibility import MarginKey, MarginKind
         if self.kind not in ("crossing_sliding", "switching_sliding"):
             return set()
         trips = problem.triplets
         k = self.segment if self.at == "end" else (self.segment - 2) % len(trips) + 1
         nxt = trips[k % len(trips)]
-        return {MarginKey(k, MarginKind.GUARD, f"{trips[k - 1].mode} -> {nxt.mode}")}
+        held = {MarginKey(k, MarginKind.GUARD, f"{trips[k - 1].mode} -> {nxt.mode}")}
+        if nxt.event == self.event:
+            held.add(MarginKey(k % len(trips) + 1, MarginKind.DURATION))
+        return held
 
     def moved_to(self, segment: int) -> "Condition":
         """The same condition on another segment (after a signature switch)."""
