@@ -99,3 +99,27 @@ def test_interrupt_during_the_type_grid_with_workers(tmp_path):
     assert "discovery" not in rec                 # stopped inside the type grid
     gone, alive = psutil.wait_procs(seen, timeout=1.0)
     assert not alive, f"worker processes left behind: {alive}"
+
+
+def test_an_interrupt_in_casadi_wrapper_code_is_sent_again():
+    """SWIG runs some of CasADi's Python wrapper code (DM_from_array, shape) while it
+    matches arguments and discards what it raises: an interrupt raised there was lost
+    (the run went on to the end). The handler sends the signal again instead, and
+    raises it once it lands outside CasADi's module."""
+    from vdbvp.app import cli
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    scope = {"__name__": "casadi.casadi", "sys": sys}
+    exec("def here():\n    return sys._getframe()", scope)
+    try:
+        cli._terminate_as_interrupt()
+        stop = signal.getsignal(signal.SIGTERM)
+        with pytest.raises(KeyboardInterrupt):
+            stop(signal.SIGTERM, sys._getframe())           # our code: raised at once
+        t0, returned = time.perf_counter(), []
+        with pytest.raises(KeyboardInterrupt):
+            returned.append(stop(signal.SIGTERM, scope["here"]()))   # CasADi's: returns ...
+            time.sleep(2)                                            # ... and comes back here
+        assert returned == [None] and time.perf_counter() - t0 < 1
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)

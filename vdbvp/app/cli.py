@@ -360,11 +360,28 @@ def main(argv=None) -> int:
 
 def _terminate_as_interrupt() -> None:
     """SIGTERM (a batch system's stop, ``kill``) ends a run as Ctrl-C does: complete
-    files, run.json ``status: interrupted``, exit 130."""
+    files, run.json ``status: interrupted``, exit 130.
+
+    Both are raised as KeyboardInterrupt, but not while Python runs CasADi's own
+    wrapper code: SWIG calls some of it (``DM_from_array``, ``shape``) to match
+    arguments and discards what it raises, so an interrupt raised there was lost
+    (building the collocation equations: test_interrupt's signal, sent as the first
+    curve is written, landed there one run in six once the start orbit's simulation
+    had become fast, and the run went on to the end). There the signal is
+    sent again 10 ms later (from a timer: sent at once, it would be taken right here),
+    until it lands in our code; a CasADi call that checks for signals (IPOPT)
+    finishes first."""
     def stop(signum, frame):
+        if frame is not None and frame.f_globals.get("__name__", "").startswith("casadi"):
+            again = threading.Timer(0.01, os.kill, (os.getpid(), signum))
+            again.daemon = True
+            again.start()
+            return
         raise KeyboardInterrupt
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, stop)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            signal.signal(signal.SIGINT, stop)
 
 
 def _one_line(exc: BaseException) -> str:
