@@ -1,8 +1,8 @@
 """Exact event-driven simulation of hybrid systems and their periodic orbits.
 
-Each mode is integrated with DOP853 at tight tolerance; events are bracketed
-on a sub-grid of every step and located on the dense output with Brent's
-method.
+Each mode is integrated with DOP853 at tight tolerance (one compiled CasADi
+call per step, :mod:`vdbvp.core.rk`); events are bracketed on a sub-grid of
+every step and located on the dense output with Brent's method.
 
 Boundaries need care, since there an event can start at zero:
 
@@ -28,17 +28,19 @@ accuracy the integrator can deliver.
 from __future__ import annotations
 
 import weakref
+from bisect import bisect_left
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import DOP853
 from scipy.optimize import brentq, minimize_scalar
 
 from ..errors import ModelError, SimulationError
 from .model import HybridSystem
 from .orbit import ISOLATION_TOL, Orbit, Segment, not_isolated
 from .pyfun import python_function
+from .rk import Dop853
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,51 @@ def _lie_function(num, mode: str, event: str):
     return cache[(mode, event)]
 
 
+# The DOP853 step of each mode's field on z = (y, quadratures) (the quadratures do
+# not feed back: their rate is a function of y), and each exit event at the m
+# sub-step states of a step in one call (one Python call per step instead of m;
+# the same arithmetic, so the same values). Looked up per numeric system, built
+# once per process for equal functions: every task of a run resolves its own copy
+# of the system, and a build costs ~20 ms a mode. No scipy fallback is needed: a
+# mode's field is an SX expression of the model, which the SX step always takes.
+_STEPPERS = weakref.WeakKeyDictionary()
+_EVENT_SAMPLES = weakref.WeakKeyDictionary()
+
+
+@lru_cache(maxsize=64)
+def _dop853(field: str) -> Dop853:
+    return Dop853(ca.Function.deserialize(field))
+
+
+@lru_cache(maxsize=256)
+def _samples_of(event: str, n: int, m: int):
+    fn = ca.Function.deserialize(event)
+    ys, p = ca.SX.sym("ys", n * m), ca.SX.sym("p", fn.numel_in(1))
+    g = ca.vertcat(*[fn(ys[j * n:(j + 1) * n], p) for j in range(m)])
+    return python_function(ca.Function(f"{fn.name()}_x{m}", [ys, p], [g]))
+
+
+def _casadi(f) -> ca.Function:
+    return getattr(f, "casadi", f)                  # python_function keeps its CasADi function
+
+
+def _stepper(num, mode: str) -> Dop853:
+    cache = _STEPPERS.setdefault(num, {})
+    if mode not in cache:
+        fn = _casadi(num.rhs[mode])
+        z, p = ca.SX.sym("z", num.n + num.nq), ca.SX.sym("p", fn.numel_in(1))
+        field = ca.Function(f"field_{mode}", [z, p], [fn(z[: num.n], p)])
+        cache[mode] = _dop853(field.serialize())
+    return cache[mode]
+
+
+def _event_samples(num, event: str, m: int):
+    cache = _EVENT_SAMPLES.setdefault(num, {})
+    if (event, m) not in cache:
+        cache[(event, m)] = _samples_of(_casadi(num.event[event]).serialize(), num.n, m)
+    return cache[(event, m)]
+
+
 class _Piece:
     """Dense output of one mode run, stitched from the integrator's steps."""
 
@@ -89,8 +136,9 @@ class _Piece:
     def __call__(self, t: float) -> np.ndarray:
         if not self.interps:
             return self.z0.copy()
-        j = int(np.clip(np.searchsorted(self.breaks, t) - 1, 0, len(self.interps) - 1))
-        return np.asarray(self.interps[j](t)).ravel()
+        # bisect on the list: np.searchsorted would copy it into an array per call
+        j = min(max(bisect_left(self.breaks, t) - 1, 0), len(self.interps) - 1)
+        return self.interps[j](t).ravel()
 
 
 ARMED, WAITING, DISARMED = "armed", "waiting", "disarmed"
@@ -105,8 +153,10 @@ class _Watch:
     disarmed one cannot fire until val is clearly inside.
     """
 
-    def __init__(self, tr, fn, tol: float):
-        self.tr, self.fn, self.d, self.tol = tr, fn, tr.direction, tol
+    def __init__(self, tr, fn, many, tol: float):
+        """``fn(z)``: the event at a state; ``many(ys)``: at the m states of a
+        step's sub-grid, ys their y parts one after another."""
+        self.tr, self.fn, self.many, self.d, self.tol = tr, fn, many, tr.direction, tol
         self.state, self.on_surface, self.t0 = ARMED, False, None
         self.hist = []                       # the last two (t, val) samples
 
@@ -116,10 +166,14 @@ class _Watch:
     def g(self, z) -> float:
         return float(self.fn(z)[0])
 
-    def feed(self, ts, zs, piece):
-        """Bracket (a, b) of the first firing among new samples, or None."""
-        for t, z in zip(ts, zs):
-            v = self.val(z)
+    def vals(self, ys) -> list:
+        """``val`` at the m states of ``ys``."""
+        return [self.d * v for v in np.asarray(self.many(ys)).ravel().tolist()]
+
+    def feed(self, ts, vals, piece):
+        """Bracket (a, b) of the first firing among new samples (times and their
+        ``val``), or None."""
+        for t, v in zip(ts, vals):
             if self.state != ARMED:
                 if v < -self.tol:
                     self.state, self.hist = ARMED, [(t, v)]
@@ -183,11 +237,12 @@ class Simulator:
     def _watches(self, mode: str, t0: float, z0: np.ndarray, disarm: tuple):
         """Watches of the mode's exits; (watches, exit) where exit is a transition
         that ends the mode at t0 itself, or None."""
-        num, p, tol = self.num, self.p, self.options.event_tol
+        num, p, tol, m = self.num, self.p, self.options.event_tol, self.options.substeps
         watches = []
         for tr in num.exits(mode):
-            fn = num.event[tr.event]
-            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), tol)
+            fn, many = num.event[tr.event], _event_samples(num, tr.event, m)
+            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p),
+                       lambda ys, many=many: many(ys, p), tol)
             v0 = w.val(z0)
             w.hist, w.t0 = [(t0, v0)], t0
             if v0 < -tol:
@@ -218,26 +273,23 @@ class Simulator:
         watches, at_once = self._watches(mode, t0, z0, disarm)
         if at_once is not None:
             return t0, np.array(z0), at_once, piece
-        rhs = num.rhs[mode]
-        solver = DOP853(lambda t, z: np.asarray(rhs(z[: self.n], p)).ravel(), t0, z0,
-                        t_bound=np.inf, rtol=opt.rtol, atol=opt.atol, max_step=opt.max_step)
+        run = _stepper(num, mode).start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
         for _ in range(opt.max_steps_per_mode):
-            t_old = solver.t
-            msg = solver.step()
-            if solver.status == "failed":
+            t_old = run.t
+            msg = run.step()
+            if msg is not None:
                 raise SimulationError(f"integration failed in mode {mode!r} at t = {t_old:.15g} "
                                       f"({msg}) at {self._where()}; try looser SimOptions.rtol")
-            interp = solver.dense_output()
-            piece.add(solver.t, interp)
+            interp = run.dense()
+            piece.add(run.t, interp)
             # the events' signs on a sub-grid of the step: a short excursion out of
             # the mode (a brief stick exit, say) can start and end within one step
-            sub = np.linspace(t_old, solver.t, opt.substeps + 1)[1:]
-            zs = np.asarray(interp(sub)).T
-            zs[-1] = solver.y
+            sub, zs = interp.samples(opt.substeps)
+            ys = zs[:, : self.n].ravel()
             hits = []
             for w in watches:
                 try:
-                    br = w.feed(sub, zs, piece)
+                    br = w.feed(sub, w.vals(ys), piece)
                 except _Degenerate as exc:
                     raise SimulationError(
                         f"degenerate point: mode {mode!r} resumed after a zero-length excursion "
@@ -246,9 +298,9 @@ class Simulator:
                 if br is not None:
                     hits.append((self._root(lambda t, w=w: w.g(piece(t)), *br), w.tr))
             # the section: the phase (time itself if autonomous) reaching t_section
-            if (solver.y[k] if k is not None else solver.t) >= t_section:
+            if (run.z[k] if k is not None else run.t) >= t_section:
                 hits.append((self._root(lambda t: (piece(t)[k] if k is not None else t)
-                                        - t_section, t_old, solver.t), None))
+                                        - t_section, t_old, run.t), None))
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
                 piece.breaks[-1] = t_hit

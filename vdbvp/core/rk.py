@@ -1,0 +1,208 @@
+"""DOP853 for small autonomous systems: one compiled CasADi call per step.
+
+scipy's ``DOP853`` spends ~0.3 ms of Python per step around a right-hand side
+of a few states (stage loop, wrappers, dense output). Here the whole step is
+one SX function, evaluated on fixed buffers (:class:`FastFunction`), and only
+the step-size control is Python.
+
+Contract
+--------
+``Dop853(f)``
+    ``f``: a CasADi Function ``(z, p) -> dz/dt`` callable on SX (an SX
+    Function), ``z`` a dense vector of n states; the field is autonomous (a
+    time that matters is one of the states). Builds once
+    ``step(z, p, h) -> (z_new, err5, err3, F)``: the 8th-order state after a
+    step h, the E5 and E3 error estimates (per unit step, as scipy's
+    ``K.T @ E5``, ``K.T @ E3``) and the dense-output coefficients F_0..F_6
+    (Hairer's, from the three extra stages; an n x 7 matrix, so its
+    column-major buffer is F as 7 x n), with the Butcher tables of
+    ``scipy.integrate._ivp.dop853_coefficients``.
+``Dop853.start(t0, z0, p, rtol, atol, max_step) -> Integration``
+    forward in time, with scipy's initial step and control: Hairer's error
+    norm, safety 0.9, factors in [0.2, 10], no growth right after a rejected
+    step, steps at most ``max_step``, rtol at least 100 eps. It takes scipy's
+    steps (with t_bound = inf): the same first step, and later ones apart by
+    the rounding of the error estimates only.
+``Integration.step() -> None | str``
+    one accepted step (``t_old, z_old -> t, z``), or the reason it failed
+    (the step fell below the spacing of floats near t; then nothing moved).
+``Integration.dense() -> Dense``
+    the interpolant of the last step: ``dense(t)`` is (n,) for a scalar t and
+    (n, m) for m times (as scipy's ``DenseOutput``); ``dense.samples(m)`` is
+    (times as a list, states (m, n)) at m equal sub-steps ending exactly at (t, z).
+
+Buffers are shared by all integrations of one ``Dop853``: one thread at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import cache
+
+import casadi as ca
+import numpy as np
+from scipy.integrate._ivp import dop853_coefficients as dc
+
+from .compiled import FastFunction
+
+SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
+EXPONENT = -1.0 / 8.0                 # error estimator of order 7
+TOO_SMALL = "Required step size is less than spacing between numbers."
+_S = dc.N_STAGES                      # 12 stages, the 13th is f at the new state
+
+
+def _combo(coeffs, K):
+    """sum_j c_j K_j over the nonzero c_j (SX: no terms for the table's zeros)."""
+    terms = [float(c) * k for c, k in zip(coeffs, K) if c != 0]
+    return sum(terms[1:], terms[0])
+
+
+def step_function(f: ca.Function) -> ca.Function:
+    """The SX step (z, p, h) -> (z_new, err5, err3, F as n x 7) of ``f``."""
+    n = f.numel_in(0)
+    z, p, h = ca.SX.sym("z", n), ca.SX.sym("p", f.numel_in(1)), ca.SX.sym("h")
+
+    def field(x):
+        return f.call([x, p])[0]
+
+    K = [field(z)]
+    for s in range(1, _S):
+        K.append(field(z + h * _combo(dc.A[s, :s], K)))
+    z_new = z + h * _combo(dc.B, K)
+    K.append(field(z_new))
+    err5, err3 = _combo(dc.E5, K), _combo(dc.E3, K)
+    for s in range(_S + 1, dc.N_STAGES_EXTENDED):
+        K.append(field(z + h * _combo(dc.A[s, :s], K)))
+    dz = z_new - z
+    F = [dz, h * K[0] - dz, 2 * dz - h * (K[_S] + K[0])]
+    F += [h * _combo(d, K) for d in dc.D]
+    return ca.Function(f"dop853_{f.name()}", [z, p, h], [z_new, err5, err3, ca.horzcat(*F)])
+
+
+def _weights(x: float) -> list:
+    """Weights of F_0..F_6 at the fraction x of the step: Hairer's dense output
+    x, x(1-x), x^2(1-x), x^2(1-x)^2, ... (scipy's Horner scheme, expanded)."""
+    u, w, out = 1.0 - x, x, []
+    for i in range(7):
+        out.append(w)
+        w = w * (u if i % 2 == 0 else x)
+    return out
+
+
+@cache
+def _grid(m: int):
+    """Weights at the fractions j/m, j = 1..m: one matrix product per step."""
+    return np.array([_weights(j / m) for j in range(1, m + 1)])
+
+
+class Dense:
+    """DOP853 interpolant of one step from (t_old, z_old) to (t, z)."""
+
+    __slots__ = ("t_old", "t", "h", "z_old", "z", "F")
+
+    def __init__(self, t_old, t, z_old, z, F):
+        self.t_old, self.t, self.h = t_old, t, t - t_old
+        self.z_old, self.z, self.F = z_old, z, F
+
+    def __call__(self, t):
+        if isinstance(t, float):                 # the hot case: plain floats
+            return self.z_old + np.dot(_weights((t - self.t_old) / self.h), self.F)
+        t = np.asarray(t, dtype=float)
+        if t.ndim > 1:
+            raise ValueError("`t` must be a float or a 1-D array.")
+        x = (t - self.t_old) / self.h
+        if t.ndim == 0:
+            return self.z_old + np.dot(_weights(float(x)), self.F)
+        return (self.z_old + np.array([_weights(float(v)) for v in x]) @ self.F).T
+
+    def samples(self, m: int):
+        W = _grid(m)
+        dt = self.h / m                         # as np.linspace(t_old, t, m + 1)[1:]
+        ts = [self.t_old + j * dt for j in range(1, m)] + [self.t]
+        zs = W @ self.F
+        zs += self.z_old
+        zs[-1] = self.z
+        return ts, zs
+
+
+class Dop853:
+    """The compiled DOP853 step of one right-hand side (see the module's contract)."""
+
+    def __init__(self, f: ca.Function):
+        self.n = f.numel_in(0)
+        self.rhs = FastFunction(f)
+        self.step = FastFunction(step_function(f))
+
+    def start(self, t0: float, z0, p, rtol: float, atol: float, max_step: float):
+        return Integration(self, t0, z0, p, rtol, atol, max_step)
+
+
+def _rms(x) -> float:
+    return float(np.sqrt(np.dot(x, x) / x.size))
+
+
+class Integration:
+    """One forward integration with a :class:`Dop853`: accepted steps one at a time."""
+
+    def __init__(self, method: Dop853, t0, z0, p, rtol, atol, max_step):
+        self.method, self.p = method, np.array(p, float)
+        self.rtol, self.atol = max(rtol, 100 * np.finfo(float).eps), atol
+        self.max_step = max_step
+        self.t, self.z = float(t0), np.array(z0, float)
+        self.t_old = self.z_old = self._F = None
+        self.h_abs = self._initial_step()
+
+    def _initial_step(self) -> float:
+        """Hairer's starting step (scipy's select_initial_step, t_bound = inf)."""
+        z, rhs = self.z, self.method.rhs
+        if z.size == 0:
+            return np.inf
+        scale = self.atol + np.abs(z) * self.rtol
+        f0 = rhs(z, self.p)[0].copy()
+        d0, d1 = _rms(z / scale), _rms(f0 / scale)
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        f1 = rhs(z + h0 * f0, self.p)[0]
+        d2 = _rms((f1 - f0) / scale) / h0
+        if d1 <= 1e-15 and d2 <= 1e-15:
+            h1 = max(1e-6, h0 * 1e-3)
+        else:
+            h1 = (0.01 / max(d1, d2)) ** (1 / 8)
+        return min(100 * h0, h1, self.max_step)
+
+    def _error(self, z_new, err5, err3, h) -> float:
+        """Hairer's DOP853 error norm (E5 corrected by E3), 1 at the tolerance.
+        Plain floats: numpy costs microseconds per operation on a few states."""
+        rtol, atol, n5, n3 = self.rtol, self.atol, 0.0, 0.0
+        for a, b, e5, e3 in zip(self.z.tolist(), z_new.tolist(), err5.tolist(), err3.tolist()):
+            scale = atol + rtol * max(abs(a), abs(b))
+            n5 += (e5 / scale) ** 2
+            n3 += (e3 / scale) ** 2
+        if n5 == 0 and n3 == 0:
+            return 0.0
+        return abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * len(err5))
+
+    def step(self):
+        t = self.t
+        min_step = 10 * abs(math.nextafter(t, math.inf) - t)
+        h_abs = max(min(self.h_abs, self.max_step), min_step)
+        rejected = False
+        while True:
+            if h_abs < min_step:
+                return TOO_SMALL
+            t_new = t + h_abs
+            h = t_new - t                         # the step actually made, rounded
+            z_new, err5, err3, F = self.method.step(self.z, self.p, h)
+            err = self._error(z_new, err5, err3, h)
+            if err < 1:
+                factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err ** EXPONENT)
+                self.h_abs = h * (min(1.0, factor) if rejected else factor)
+                break
+            h_abs = h * max(MIN_FACTOR, SAFETY * err ** EXPONENT)   # a NaN error shrinks too
+            rejected = True
+        self.t_old, self.z_old = t, self.z
+        self.t, self.z = t_new, z_new.copy()
+        self._F = F.reshape(7, self.method.n).copy()    # the n x 7 buffer, column-major
+        return None
+
+    def dense(self) -> Dense:
+        return Dense(self.t_old, self.t, self.z_old, self.z, self._F)
