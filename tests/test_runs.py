@@ -555,7 +555,8 @@ def test_output_contract(runs, fig, names):
         assert [r["step"] for r in rows] == list(range(len(rows)))
         assert all(r["alpha"] == ALPHA for r in rows)
         assert all(0 <= r["phi"] < TWO_PI for r in rows)
-        assert all(0.001 - 1e-12 <= r["eps"] <= 0.999 + 1e-12 for r in rows)
+        tol = rec["atlas"]["locate_tol"]          # a box end is located to this
+        assert all(0.001 - tol <= r["eps"] <= 0.999 + tol for r in rows)
         # special points are the labelled CSV rows, in order, at the same parameters (where
         # several meet at one point, e.g. a segment vanishing on a crossing curve, the row
         # carries one of their labels)

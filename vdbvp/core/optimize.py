@@ -125,8 +125,9 @@ class OptimizeSettings:
     multiplier_tol: float = 1e-7           # ... and active if its multiplier is above this
     max_restarts: int = 3                  # boundary -> neighbour switches at most
     across: tuple = (1e-3, 3e-3, 1e-2, 3e-2, 1e-1)   # steps tried across a boundary
-    vanish_tol: float = 1e-3               # a segment this short where IPOPT stalls vanishes
-    # (IPOPT wanders at such a degenerate boundary: 1e-2..1e-6 in 30..300 iterations)
+    vanish_tol: float = 1e-2               # a segment this short where IPOPT stalls vanishes
+    # (IPOPT wanders at such a degenerate boundary: 1e-2..1e-6 in 30..300 iterations;
+    # test_optimize's E4 -> E1 stall: 4e-6 or 2.0e-3, by the start orbit's rounding)
     same_point_tol: float = 1e-5           # candidates this close are one point
 
     def __post_init__(self):
