@@ -61,8 +61,9 @@ def test_fig3_as_typed_objects():
     assert isinstance(cfg.atlas, AtlasOptions) and cfg.atlas.h_max == 0.02
     assert isinstance(cfg.discover, DiscoverOptions) and cfg.discover.grid == (16, 10)
     assert cfg.discover.names["cs2"] == (5 * math.pi / 3, 0.7179754)
+    line = _line_of(ROOT / "problems" / "fig3.yaml", "cs2:")
     assert cfg.where(("discover", "names", "cs2")) == \
-        f"{ROOT / 'problems' / 'fig3.yaml'}: line 19: discover.names.cs2"
+        f"{ROOT / 'problems' / 'fig3.yaml'}: line {line}: discover.names.cs2"
 
 
 def test_every_shipped_run_file_loads():
@@ -88,14 +89,22 @@ def test_branches_panels_and_orbits():
                                        "(e) E5", None)
 
 
+def _line_of(path, start: str) -> int:
+    """The 1-based line of the file that starts (after indentation) with ``start``."""
+    lines = path.read_text().splitlines()
+    return next(i for i, line in enumerate(lines, 1) if line.strip().startswith(start))
+
+
 def test_numerics_for_the_runner():
     cfg = load_run(ROOT / "problems" / "fig8.yaml")
-    assert cfg.line(("branches", 1)) == 17
+    assert cfg.line(("branches", 1)) == _line_of(ROOT / "problems" / "fig8.yaml",
+                                                 "- name: zd1-E4")
     assert (cfg.branches[0].locate_parameter, cfg.branches[0].locate_direction) == ("phi", "up")
     assert cfg.plane.x == Axis("phi", 0.0, TWO_PI)
     n = cfg.numerics
     assert n.collocation == Collocation(ntst=6, ncol=5, adapt=False)
-    assert n.corrector.name == "ipopt" and n.atlas.max_steps == 600
+    assert n.corrector.name == "newton" and n.corrector.fallback.name == "ipopt"
+    assert n.atlas.max_steps == 600
 
 
 # ------------------------------------------------------------ numbers, angles
