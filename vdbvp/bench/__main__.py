@@ -135,7 +135,27 @@ def _results(args, repeats, load0, table, sweep) -> dict:
                "sweep": [c.run.as_dict() for c in sweep]}
     if not args.quick:
         results["cold_start_s"] = cold_start()
+        results["classification"] = classification()
     return results
+
+
+def classification(alpha: float = 0.456) -> dict:
+    """CPU per orbit-type classification, the unit of discovery's grids: the VDS on
+    8 x 4 points of (phi, eps), each type checked against the closed-form oracle."""
+    import numpy as np
+
+    from ..app.discover import classify
+    from ..audit import vds_oracle
+    from ..systems import VDS
+    pts = [(phi, eps) for phi in np.linspace(0.1, 6.2, 8) for eps in (0.1, 0.4, 0.7, 0.95)]
+    classify(VDS, {"alpha": alpha, "phi": 2.0, "eps": 0.5})          # build the steppers
+    c0 = time.process_time()
+    types = [classify(VDS, {"alpha": alpha, "phi": phi, "eps": eps})[0] for phi, eps in pts]
+    cpu = time.process_time() - c0
+    wrong = [(phi, eps, t) for (phi, eps), t in zip(pts, types)
+             if t != vds_oracle.periodic_orbit(eps, alpha, phi)["orbit_type"]]
+    return {"points": len(pts), "ms_per_point": 1e3 * cpu / len(pts),
+            "types": sorted(set(types)), "wrong": wrong}
 
 
 def _print(results: dict) -> None:

@@ -75,6 +75,19 @@ def _breakdown(b) -> list:
                     "call per point each; the rest of a step is the atlas's own Python."]
 
 
+def _classification(c) -> list:
+    if not c:
+        return ["(not measured)"]
+    wrong = (f" **{len(c['wrong'])} differ from the closed-form oracle**: {c['wrong']}"
+             if c["wrong"] else " All types agree with the closed-form oracle.")
+    return [f"Discovery's grids classify each cell by simulation (`discover.classify`: "
+            f"the periodic orbit from rest, its isolation checked): "
+            f"**{c['ms_per_point']:.1f} ms** CPU per point, the VDS at alpha = 0.456 on "
+            f"{c['points']} points of (phi, eps) with types {', '.join(c['types'])}.{wrong} "
+            "A figure's discovery classifies about a thousand points (a 16 x 10 grid, a "
+            "32 x 20 verification grid, both sides of each curve at 8 samples)."]
+
+
 def markdown(results: dict, runs: list, sweep: list) -> str:
     """The whole of docs/performance.md."""
     ref = cheapest(runs, "AUTO-07p")
@@ -141,6 +154,10 @@ def markdown(results: dict, runs: list, sweep: list) -> str:
         "",
         f"Cold start of a process to the first point of cs1 (IPOPT): "
         f"{results.get('cold_start_s', float('nan')):.2f} s wall.",
+        "",
+        "## Orbit-type classification",
+        "",
+        *_classification(results.get("classification")),
         "",
         "## Reproduce",
         "",
