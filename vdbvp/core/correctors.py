@@ -132,8 +132,7 @@ class ArclengthSystem:
 
     def polish(self, u: np.ndarray, par: np.ndarray, steps: int = 2) -> np.ndarray:
         """Newton steps on G while each cuts the residual tenfold (as
-        :func:`~vdbvp.core.solvers.polish`, on the buffers and LU of this system; the
-        last LU may serve the next tangent)."""
+        :func:`~vdbvp.core.solvers.polish`, on the buffers and LU of this system)."""
         try:
             r = self.factor(u, par)
         except CorrectorError:
@@ -147,6 +146,9 @@ class ArclengthSystem:
             if not np.all(np.isfinite(r_new)) or np.abs(r_new).max() > 0.1 * np.abs(r).max():
                 break
             u, r = u_new, r_new
+        # the next tangent is factored at u itself: one a polish step away moved the TG
+        # point of problems/family-eps.yaml at ad1 enough to lose it (test_families)
+        self.lu_at, self._lu_fresh, self._tan = None, False, None
         return u
 
     def norm(self, v: np.ndarray) -> float:
