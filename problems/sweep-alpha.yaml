@@ -13,7 +13,8 @@ plane:
   x: {name: phi, min: 0, max: 2*pi}
   y: {name: eps, min: 0.001, max: 0.999}
 collocation: {ntst: 6, ncol: 5}
-atlas: {h0: 0.005, h_max: 0.02, max_steps: 600}
+# Newton corrector (IPOPT when it fails), as fig3.yaml
+atlas: {h0: 0.005, h_max: 0.02, max_steps: 600, corrector: newton}
 discover:
   grid: [16, 10]
   verify: [32, 20]
