@@ -64,8 +64,8 @@ class Continuation:
         self.fixed = {k: _wrapped(sysm, k, v) for k, v in self.fixed.items()}
         p_full = ca.vertcat(*[self.p_sym_free[self.free.index(n)] if n in self.free
                               else self.fixed[n] for n in sysm.parameter_names])
-        self._p_full_fn = ca.Function("pfull", [self.p_sym_free], [p_full])
-        # the same map in numpy: a CasADi call from Python costs more than a step's Newton
+        # p_full in numpy for params_of: a CasADi call from Python costs more than a
+        # step's Newton iteration
         names = sysm.parameter_names
         self._p_base = np.array([np.nan if n in self.free else self.fixed[n] for n in names])
         self._p_free = np.array([names.index(n) for n in self.free], int)

@@ -131,8 +131,9 @@ class ArclengthSystem:
         return u, it
 
     def polish(self, u: np.ndarray, par: np.ndarray, steps: int = 2) -> np.ndarray:
-        """Newton steps on G while each cuts the residual tenfold (as
-        :func:`~vdbvp.core.solvers.polish`, on the buffers and LU of this system)."""
+        """Chord steps on G with the LU at u while each cuts the residual tenfold (as
+        :func:`~vdbvp.core.solvers.polish` does with a fresh Jacobian per step, here on
+        the buffers and LU of this system)."""
         try:
             r = self.factor(u, par)
         except CorrectorError:
