@@ -470,3 +470,17 @@ def test_an_orbit_sliding_throughout(slide_x, ok):
     else:
         assert fl.status is fq.Status.FAILED and "no derivative" in fl.message
         assert fl.stable is None
+
+
+def test_fallback_evaluator_flattens_as_python_function(monkeypatch):
+    """A function python_function cannot translate is called through CasADi: its matrix
+    outputs must come out column by column too (the reset Jacobian is reshaped so)."""
+    import casadi as ca
+    y, p = ca.SX.sym("y", 2), ca.SX.sym("p", 1)
+    g = ca.vertcat(y[0] * p, y[1] + 3 * y[0])
+    fn = ca.Function("g", [y, p], [g, ca.jacobian(g, y)])
+    args = (np.array([1.0, 2.0]), np.array([5.0]))
+    monkeypatch.setattr(fq, "python_function", lambda f: f)
+    g_val, G = fq._fast(fn)(*args)
+    assert np.array_equal(g_val, [5.0, 5.0])
+    assert np.array_equal(G.reshape(2, 2, order="F"), [[5.0, 0.0], [3.0, 1.0]])

@@ -224,12 +224,15 @@ class _Compiled:
 
 
 def _fast(fn: ca.Function):
-    """``fn`` as a Python function with ``.casadi`` kept (CasADi's own as a fallback)."""
+    """``fn`` as a Python function with ``.casadi`` kept; outputs flattened column by
+    column, as :func:`python_function` does (CasADi's own call as a fallback)."""
     fast = python_function(fn)
     if fast is fn:
         def call(*args, fn=fn):
             out = fn(*args)
-            return tuple(_vec(o) for o in out) if isinstance(out, tuple) else _vec(out)
+            flat = [np.asarray(ca.DM(o).full(), float).ravel(order="F")
+                    for o in (out if isinstance(out, tuple) else (out,))]
+            return tuple(flat) if isinstance(out, tuple) else flat[0]
         call.casadi = fn
         return call
     return fast
