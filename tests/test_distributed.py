@@ -5,6 +5,7 @@ line and compared with the serial run, a worker killed in the middle of a task,
 and the engine's own contract (order, errors, an unreachable scheduler)."""
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -157,9 +158,12 @@ def test_a_server_that_never_answers_is_given_up_within_the_timeout():
         address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
         t0 = time.perf_counter()
         with pytest.raises(EngineError, match=f"^--scheduler {address}: no Dask scheduler "
-                                              "answers there within 3.0 s"):
+                                              r"answers there within \d+\.\d s") as err:
             make_engine(address)
         assert time.perf_counter() - t0 < CONNECT_TIMEOUT + 2
+    # the message gives the time it waited (3.0 s on a quiet machine, 3.1 s on a busy one)
+    waited = float(re.search(r"within (\d+\.\d) s", str(err.value)).group(1))
+    assert CONNECT_TIMEOUT - 0.05 <= waited < CONNECT_TIMEOUT + 2
 
 
 @pytest.mark.parametrize("args, needle", [
