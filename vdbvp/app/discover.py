@@ -42,7 +42,7 @@ from .config import system_of
 from .curvedata import CurveData, curve_data
 from .engine import SerialEngine
 
-FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.2, substeps=6)
+FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.4, substeps=12)
 PREFIX = {CurveKind.CROSSING_SLIDING: "cs", CurveKind.SWITCHING_SLIDING: "ss",
           CurveKind.ADDING_SLIDING: "ad", CurveKind.GRAZING_SLIDING: "gs",
           CurveKind.ZERO_DRIFT: "zd"}

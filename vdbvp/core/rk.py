@@ -7,16 +7,21 @@ the step-size control is Python.
 
 Contract
 --------
-``Dop853(f)``
+``Dop853(f, events=None, substeps=0)``
     ``f``: a CasADi Function ``(z, p) -> dz/dt`` callable on SX (an SX
     Function), ``z`` a dense vector of n states; the field is autonomous (a
-    time that matters is one of the states). Builds once
-    ``step(z, p, h) -> (z_new, err5, err3, F)``: the 8th-order state after a
-    step h, the E5 and E3 error estimates (per unit step, as scipy's
-    ``K.T @ E5``, ``K.T @ E3``) and the dense-output coefficients F_0..F_6
-    (Hairer's, from the three extra stages; an n x 7 matrix, so its
-    column-major buffer is F as 7 x n), with the Butcher tables of
-    ``scipy.integrate._ivp.dop853_coefficients``.
+    time that matters is one of the states). ``events``: an optional Function
+    ``(z, p) -> g`` (k values), sampled at ``substeps`` (m) equal sub-steps of
+    every step. Builds once ``step(z, p, h, tol) -> (z_new, err, F, G)``: the
+    8th-order state after a step h; Hairer's error norm (the E5 estimate
+    corrected by E3, as scipy's ``_estimate_error_norm``; 1 at the tolerance,
+    ``tol = (rtol, atol)``); the dense-output coefficients F_0..F_6 (Hairer's,
+    from the three extra stages; an n x 7 matrix, so its column-major buffer is
+    F as 7 x n), with the Butcher tables of
+    ``scipy.integrate._ivp.dop853_coefficients``; and g at the m sub-step
+    states of the dense output, the last exactly at z_new (m x k, so its
+    column-major buffer is event by event). One call per step: a step's Python costs
+    microseconds per operation, the SX arithmetic nanoseconds.
 ``Dop853.start(t0, z0, p, rtol, atol, max_step) -> Integration``
     forward in time, with scipy's initial step and control: Hairer's error
     norm, safety 0.9, factors in [0.2, 10], no growth right after a rejected
@@ -26,6 +31,8 @@ Contract
 ``Integration.step() -> None | str``
     one accepted step (``t_old, z_old -> t, z``), or the reason it failed
     (the step fell below the spacing of floats near t; then nothing moved).
+    ``Integration.g``: the events at the step's sub-steps (a list, event by
+    event, m values each), at the times ``Dense.times(m)``.
 ``Integration.dense() -> Dense``
     the interpolant of the last step: ``dense(t)`` is (n,) for a scalar t and
     (n, m) for m times (as scipy's ``DenseOutput``); ``dense.samples(m)`` is
@@ -57,10 +64,12 @@ def _combo(coeffs, K):
     return sum(terms[1:], terms[0])
 
 
-def step_function(f: ca.Function) -> ca.Function:
-    """The SX step (z, p, h) -> (z_new, err5, err3, F as n x 7) of ``f``."""
+def step_function(f: ca.Function, events: ca.Function | None = None,
+                  m: int = 0) -> ca.Function:
+    """The SX step (z, p, h, tol) -> (z_new, err, F as n x 7, G as m x k) of ``f``."""
     n = f.numel_in(0)
     z, p, h = ca.SX.sym("z", n), ca.SX.sym("p", f.numel_in(1)), ca.SX.sym("h")
+    tol = ca.SX.sym("tol", 2)
 
     def field(x):
         return f.call([x, p])[0]
@@ -76,7 +85,21 @@ def step_function(f: ca.Function) -> ca.Function:
     dz = z_new - z
     F = [dz, h * K[0] - dz, 2 * dz - h * (K[_S] + K[0])]
     F += [h * _combo(d, K) for d in dc.D]
-    return ca.Function(f"dop853_{f.name()}", [z, p, h], [z_new, err5, err3, ca.horzcat(*F)])
+    G = ca.SX(0, m)
+    if events is not None and m > 0:
+        W = _grid(m)
+        subs = [z + _combo(W[j], F) for j in range(m - 1)] + [z_new]
+        G = ca.horzcat(*[events.call([x, p])[0] for x in subs]).T
+    return ca.Function(f"dop853_{f.name()}", [z, p, h, tol],
+                       [z_new, _error_norm(z, z_new, err5, err3, h, tol), ca.horzcat(*F), G])
+
+
+def _error_norm(z, z_new, err5, err3, h, tol):
+    """Hairer's DOP853 error norm (scipy's, in SX): 1 at the tolerance, 0 for no error."""
+    scale = tol[1] + tol[0] * ca.fmax(ca.fabs(z), ca.fabs(z_new))
+    n5, n3 = ca.sumsqr(err5 / scale), ca.sumsqr(err3 / scale)
+    norm = ca.fabs(h) * n5 / ca.sqrt((n5 + 0.01 * n3) * z.numel())
+    return ca.if_else(ca.logic_and(n5 == 0, n3 == 0), 0, norm)
 
 
 def _weights(x: float) -> list:
@@ -115,11 +138,13 @@ class Dense:
             return self.z_old + np.dot(_weights(float(x)), self.F)
         return (self.z_old + np.array([_weights(float(v)) for v in x]) @ self.F).T
 
+    def times(self, m: int) -> list:
+        """The m equal sub-step times, the last exactly t (as np.linspace(t_old, t, m + 1)[1:])."""
+        dt = self.h / m
+        return [self.t_old + j * dt for j in range(1, m)] + [self.t]
+
     def samples(self, m: int):
-        W = _grid(m)
-        dt = self.h / m                         # as np.linspace(t_old, t, m + 1)[1:]
-        ts = [self.t_old + j * dt for j in range(1, m)] + [self.t]
-        zs = W @ self.F
+        ts, zs = self.times(m), _grid(m) @ self.F
         zs += self.z_old
         zs[-1] = self.z
         return ts, zs
@@ -128,10 +153,12 @@ class Dense:
 class Dop853:
     """The compiled DOP853 step of one right-hand side (see the module's contract)."""
 
-    def __init__(self, f: ca.Function):
+    def __init__(self, f: ca.Function, events: ca.Function | None = None, substeps: int = 0):
         self.n = f.numel_in(0)
+        self.k = events.numel_out(0) if events is not None else 0
+        self.m = substeps if self.k else 0
         self.rhs = FastFunction(f)
-        self.step = FastFunction(step_function(f))
+        self.step = FastFunction(step_function(f, events, self.m))
 
     def start(self, t0: float, z0, p, rtol: float, atol: float, max_step: float):
         return Integration(self, t0, z0, p, rtol, atol, max_step)
@@ -147,6 +174,8 @@ class Integration:
     def __init__(self, method: Dop853, t0, z0, p, rtol, atol, max_step):
         self.method, self.p = method, np.array(p, float)
         self.rtol, self.atol = max(rtol, 100 * np.finfo(float).eps), atol
+        self.tol = np.array([self.rtol, atol])
+        self.g = []
         self.max_step = max_step
         self.t, self.z = float(t0), np.array(z0, float)
         self.t_old = self.z_old = self._F = None
@@ -169,18 +198,6 @@ class Integration:
             h1 = (0.01 / max(d1, d2)) ** (1 / 8)
         return min(100 * h0, h1, self.max_step)
 
-    def _error(self, z_new, err5, err3, h) -> float:
-        """Hairer's DOP853 error norm (E5 corrected by E3), 1 at the tolerance.
-        Plain floats: numpy costs microseconds per operation on a few states."""
-        rtol, atol, n5, n3 = self.rtol, self.atol, 0.0, 0.0
-        for a, b, e5, e3 in zip(self.z.tolist(), z_new.tolist(), err5.tolist(), err3.tolist()):
-            scale = atol + rtol * max(abs(a), abs(b))
-            n5 += (e5 / scale) ** 2
-            n3 += (e3 / scale) ** 2
-        if n5 == 0 and n3 == 0:
-            return 0.0
-        return abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * len(err5))
-
     def step(self):
         t = self.t
         min_step = 10 * abs(math.nextafter(t, math.inf) - t)
@@ -191,8 +208,8 @@ class Integration:
                 return TOO_SMALL
             t_new = t + h_abs
             h = t_new - t                         # the step actually made, rounded
-            z_new, err5, err3, F = self.method.step(self.z, self.p, h)
-            err = self._error(z_new, err5, err3, h)
+            z_new, err, F, G = self.method.step(self.z, self.p, h, self.tol)
+            err = float(err[0])
             if err < 1:
                 factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err ** EXPONENT)
                 self.h_abs = h * (min(1.0, factor) if rejected else factor)
@@ -202,6 +219,7 @@ class Integration:
         self.t_old, self.z_old = t, self.z
         self.t, self.z = t_new, z_new.copy()
         self._F = F.reshape(7, self.method.n).copy()    # the n x 7 buffer, column-major
+        self.g = G.tolist()
         return None
 
     def dense(self) -> Dense:

@@ -42,6 +42,8 @@ from .orbit import ISOLATION_TOL, Orbit, Segment, not_isolated
 from .pyfun import python_function
 from .rk import Dop853
 
+EPS = np.finfo(float).eps
+
 
 @dataclass(frozen=True)
 class SimOptions:
@@ -78,48 +80,39 @@ def _lie_function(num, mode: str, event: str):
 
 
 # The DOP853 step of each mode's field on z = (y, quadratures) (the quadratures do
-# not feed back: their rate is a function of y), and each exit event at the m
-# sub-step states of a step in one call (one Python call per step instead of m;
-# the same arithmetic, so the same values). Looked up per numeric system, built
+# not feed back: their rate is a function of y), with the mode's exit events at the
+# m sub-step states of every step, in one call. Looked up per numeric system, built
 # once per process for equal functions: every task of a run resolves its own copy
 # of the system, and a build costs ~20 ms a mode. No scipy fallback is needed: a
 # mode's field is an SX expression of the model, which the SX step always takes.
 _STEPPERS = weakref.WeakKeyDictionary()
-_EVENT_SAMPLES = weakref.WeakKeyDictionary()
 
 
 @lru_cache(maxsize=64)
-def _dop853(field: str) -> Dop853:
-    return Dop853(ca.Function.deserialize(field))
-
-
-@lru_cache(maxsize=256)
-def _samples_of(event: str, n: int, m: int):
-    fn = ca.Function.deserialize(event)
-    ys, p = ca.SX.sym("ys", n * m), ca.SX.sym("p", fn.numel_in(1))
-    g = ca.vertcat(*[fn(ys[j * n:(j + 1) * n], p) for j in range(m)])
-    return python_function(ca.Function(f"{fn.name()}_x{m}", [ys, p], [g]))
+def _dop853(field: str, events: str, m: int) -> Dop853:
+    return Dop853(ca.Function.deserialize(field), ca.Function.deserialize(events), m)
 
 
 def _casadi(f) -> ca.Function:
     return getattr(f, "casadi", f)                  # python_function keeps its CasADi function
 
 
-def _stepper(num, mode: str) -> Dop853:
+def exit_events(num, mode: str) -> list:
+    """The distinct events of the mode's exits, in the order of its transitions."""
+    return list(dict.fromkeys(tr.event for tr in num.exits(mode)))
+
+
+def _stepper(num, mode: str, m: int) -> Dop853:
     cache = _STEPPERS.setdefault(num, {})
-    if mode not in cache:
+    if (mode, m) not in cache:
         fn = _casadi(num.rhs[mode])
         z, p = ca.SX.sym("z", num.n + num.nq), ca.SX.sym("p", fn.numel_in(1))
-        field = ca.Function(f"field_{mode}", [z, p], [fn(z[: num.n], p)])
-        cache[mode] = _dop853(field.serialize())
-    return cache[mode]
-
-
-def _event_samples(num, event: str, m: int):
-    cache = _EVENT_SAMPLES.setdefault(num, {})
-    if (event, m) not in cache:
-        cache[(event, m)] = _samples_of(_casadi(num.event[event]).serialize(), num.n, m)
-    return cache[(event, m)]
+        y = z[: num.n]
+        field = ca.Function(f"field_{mode}", [z, p], [fn(y, p)])
+        g = [_casadi(num.event[e])(y, p) for e in exit_events(num, mode)]
+        events = ca.Function(f"exits_{mode}", [z, p], [ca.vertcat(ca.SX(0, 1), *g)])
+        cache[(mode, m)] = _dop853(field.serialize(), events.serialize(), m)
+    return cache[(mode, m)]
 
 
 class _Piece:
@@ -153,10 +146,9 @@ class _Watch:
     disarmed one cannot fire until val is clearly inside.
     """
 
-    def __init__(self, tr, fn, many, tol: float):
-        """``fn(z)``: the event at a state; ``many(ys)``: at the m states of a
-        step's sub-grid, ys their y parts one after another."""
-        self.tr, self.fn, self.many, self.d, self.tol = tr, fn, many, tr.direction, tol
+    def __init__(self, tr, fn, k: int, tol: float):
+        """``fn(z)``: the event at a state; ``k``: its place among the step's events."""
+        self.tr, self.fn, self.k, self.d, self.tol = tr, fn, k, tr.direction, tol
         self.state, self.on_surface, self.t0 = ARMED, False, None
         self.hist = []                       # the last two (t, val) samples
 
@@ -166,9 +158,10 @@ class _Watch:
     def g(self, z) -> float:
         return float(self.fn(z)[0])
 
-    def vals(self, ys) -> list:
-        """``val`` at the m states of ``ys``."""
-        return [self.d * v for v in np.asarray(self.many(ys)).ravel().tolist()]
+    def vals(self, g: list, m: int) -> list:
+        """``val`` at a step's m sub-steps, from its events ``g`` (event by event)."""
+        d = self.d
+        return [d * v for v in g[self.k * m:(self.k + 1) * m]]
 
     def feed(self, ts, vals, piece):
         """Bracket (a, b) of the first firing among new samples (times and their
@@ -237,12 +230,11 @@ class Simulator:
     def _watches(self, mode: str, t0: float, z0: np.ndarray, disarm: tuple):
         """Watches of the mode's exits; (watches, exit) where exit is a transition
         that ends the mode at t0 itself, or None."""
-        num, p, tol, m = self.num, self.p, self.options.event_tol, self.options.substeps
-        watches = []
+        num, p, tol = self.num, self.p, self.options.event_tol
+        watches, order = [], exit_events(num, mode)
         for tr in num.exits(mode):
-            fn, many = num.event[tr.event], _event_samples(num, tr.event, m)
-            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p),
-                       lambda ys, many=many: many(ys, p), tol)
+            fn = num.event[tr.event]
+            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), order.index(tr.event), tol)
             v0 = w.val(z0)
             w.hist, w.t0 = [(t0, v0)], t0
             if v0 < -tol:
@@ -273,7 +265,8 @@ class Simulator:
         watches, at_once = self._watches(mode, t0, z0, disarm)
         if at_once is not None:
             return t0, np.array(z0), at_once, piece
-        run = _stepper(num, mode).start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
+        m = opt.substeps
+        run = _stepper(num, mode, m).start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
         for _ in range(opt.max_steps_per_mode):
             t_old = run.t
             msg = run.step()
@@ -284,12 +277,11 @@ class Simulator:
             piece.add(run.t, interp)
             # the events' signs on a sub-grid of the step: a short excursion out of
             # the mode (a brief stick exit, say) can start and end within one step
-            sub, zs = interp.samples(opt.substeps)
-            ys = zs[:, : self.n].ravel()
+            sub = interp.times(m)
             hits = []
             for w in watches:
                 try:
-                    br = w.feed(sub, w.vals(ys), piece)
+                    br = w.feed(sub, w.vals(run.g, m), piece)
                 except _Degenerate as exc:
                     raise SimulationError(
                         f"degenerate point: mode {mode!r} resumed after a zero-length excursion "
@@ -380,40 +372,51 @@ class Simulator:
         opt = self.options
         y = np.zeros(self.n) if y0 is None else np.array(y0, float)
         y[self.k_phase] = 0.0
-        mode = None
+        mode, known = None, None
         for _ in range(opt.transient_periods):
-            segs, y_end, mode = self.run_period(y, mode)
+            start = self.num.choose(self.system.initial_rules, y, self.p)
+            segs, y_end, end = self.run_period(y, mode)
             y_end[self.k_phase] = 0.0
             step = np.max(np.abs(y_end - y))
-            y = y_end
             if step <= opt.newton_tol:        # a stick phase forgets the past: done
-                segs, y_end, mode = self.run_period(y, mode)
                 return self._orbit(segs, "simulation", newton_iterations=0)
-        y, its, info = self._newton(y)
-        segs, _, _ = self.run_period(y)
+            # Newton's first map, if it starts in the mode Newton's maps start in
+            known = (y, y_end, segs) if (mode or start) == start else None
+            y, mode = y_end, end
+        y, its, segs, info = self._newton(*(known or (y, None, None)))
         return self._orbit(segs, "simulation+newton", newton_iterations=its, **info)
 
-    def _newton(self, y: np.ndarray):
-        """Fixed point of the period map near y: Newton on G(x) = P(x) - x, FD Jacobian.
+    def _newton(self, y: np.ndarray, Py: np.ndarray | None = None, segs=None):
+        """Fixed point of the period map near y: Newton on G(x) = P(x) - x, the
+        Jacobian by central differences, then by Broyden's secant updates while
+        they reduce |G| as ``_newton_step`` asks (a map a step instead of 2n + 1).
+        ``Py``, ``segs``: P(y) and its segments, if known.
 
         Accepted once |G| is at most newton_tol (or fixed_point_tol / |(J - I)^-1|
         where the contraction is weak, so that x itself is that accurate), or, when
         Newton stops making progress near the fixed point, at most 4x the period
         map's own error (estimated then): a residual the integrator cannot reduce
         is no reason to fail, a larger one is.
-        Returns (y, iterations, info).
+        Returns (y, iterations, the orbit's segments, info).
         """
         opt = self.options
         free = [i for i in range(self.n) if i != self.k_phase]
+        last = {}                   # the segments of the last map of this simulator
 
         def P(x, sim=self):
             yy = y.copy()
             yy[free] = x
-            return sim.run_period(yy)[1][free]
+            segs, y_end, _ = sim.run_period(yy)
+            if sim is self:
+                last["x"], last["segs"] = x, segs
+            return y_end[free]
 
         x = y[free]
-        Px = P(x)
-        noise, gain = None, 1.0                  # gain: |(J - I)^-1|, the error of x per |G|
+        if Py is None:
+            Px = P(x)
+        else:
+            Px, last["x"], last["segs"] = Py[free], x, segs
+        noise, gain, B = None, 1.0, None         # gain: |(J - I)^-1|, the error of x per |G|
         for it in range(opt.newton_maxiter + 1):
             r = float(np.max(np.abs(Px - x)))
             if r <= max(min(opt.newton_tol, opt.fixed_point_tol / gain), 4 * (noise or 0.0)):
@@ -424,8 +427,11 @@ class Simulator:
             # near the fixed point Newton converges fast: a step that does not halve
             # |G| means the integrator's accuracy is reached (or there is no orbit)
             near = r <= 1e-7
-            x_new, Px_new, gain = self._newton_step(P, x, Px, 0.5 if near else 1.0,
-                                                    2 if near else opt.max_backtracks)
+            factor = 0.5 if near else 1.0
+            step = self._newton_step(P, x, Px, factor, 0, B) if B is not None else (None,)
+            if step[0] is None:                  # no secant model, or it failed: a fresh one
+                step = self._newton_step(P, x, Px, factor, 2 if near else opt.max_backtracks)
+            x_new, Px_new, gain, B = step
             if x_new is None:
                 if near and noise is None:
                     noise = self._map_noise(P, x, Px)
@@ -434,38 +440,54 @@ class Simulator:
                 self._no_orbit(f"Newton on the period map stalled at |P(x)-x| = {r:.3g}"
                                + (f", above 4x the period map's error {noise:.2g}"
                                   if noise is not None else ""))
+            dx = x_new - x
+            B = B + np.outer((Px_new - x_new) - (Px - x) - B @ dx, dx) / np.dot(dx, dx)
             x, Px = x_new, Px_new
         y = y.copy()
         y[free] = x
-        return y, it, {"residual": r, "map_error": noise, "fixed_point_error": r * gain}
+        # the orbit is the last map if it started at x (it did unless a noise check ran)
+        segs = last["segs"] if last["x"] is x else self.run_period(y)[0]
+        return y, it, segs, {"residual": r, "map_error": noise, "fixed_point_error": r * gain}
 
-    def _newton_step(self, P, x, Px, factor: float, backtracks: int):
-        """A Newton step, halved until |G| drops below ``factor`` times its value:
-        (x, P(x), gain), x None if it never does."""
-        m = len(x)
-        J = np.empty((m, m))
-        for j in range(m):
-            h = 1e-7 * max(1.0, abs(x[j]))
-            e = np.zeros(m)
-            e[j] = h
-            J[:, j] = (P(x + e) - P(x - e)) / (2 * h)
+    def _newton_step(self, P, x, Px, factor: float, backtracks: int, B=None):
+        """A Newton step on G = P(x) - x with ``B`` for dG/dx (None: from central
+        differences), halved until |G| drops below ``factor`` times its value:
+        (x, P(x), gain, B), x None if it never does (or a given B is singular)."""
+        m, given = len(x), B is not None
+        if not given:
+            J = np.empty((m, m))
+            for j in range(m):
+                h = 1e-7 * max(1.0, abs(x[j]))
+                e = np.zeros(m)
+                e[j] = h
+                J[:, j] = (P(x + e) - P(x - e)) / (2 * h)
+            B = J - np.eye(m)
+            # singular within the differences' rounding (eps |P| / h per entry)
+            if np.linalg.svd(B, compute_uv=False).min() <= 100 * EPS * max(
+                    1.0, np.max(np.abs(Px))) / (1e-7 * max(1.0, np.min(np.abs(x)))):
+                self._no_orbit("the period map's Jacobian has an eigenvalue 1 (no contraction)")
         try:
-            inv = np.linalg.inv(J - np.eye(m))
+            inv = np.linalg.inv(B)
         except np.linalg.LinAlgError:
+            if given:
+                return None, None, 1.0, B
             self._no_orbit("the period map's Jacobian has an eigenvalue 1 (no contraction)")
         gain = float(np.max(np.sum(np.abs(inv), axis=1)))
         if not np.isfinite(gain):
+            if given:
+                return None, None, 1.0, B
             self._no_orbit("the period map's Jacobian is not finite")
         G = Px - x
         dx, r = inv @ G, np.max(np.abs(G))
         # backtrack: P is only piecewise smooth, a full step can leave the
         # branch of mode sequences the fixed point lies on
         for _ in range(backtracks + 1):
-            Pn = P(x - dx)
-            if np.max(np.abs(Pn - (x - dx))) < factor * r:
-                return x - dx, Pn, gain
+            xt = x - dx
+            Pn = P(xt)
+            if np.max(np.abs(Pn - xt)) < factor * r:
+                return xt, Pn, gain, B
             dx = 0.5 * dx
-        return None, None, gain
+        return None, None, gain, B
 
     def _map_noise(self, P, x, Px) -> float:
         """Error of the period map at x: the difference from a finer integration."""
