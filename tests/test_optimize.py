@@ -189,11 +189,12 @@ def test_vanishing_segment_stall_then_neighbour(vds):
     assert start.role is Role.START and start.orbit_type == "E4" and not start.converged
     assert [a.key for a in start.active] == [MarginKey(3, MarginKind.DURATION)]
     assert "vanishes" in start.note and start.ipopt_status != "Solve_Succeeded"
-    # where IPOPT stalls depends on rounding (a duration of 4e-6 or 2e-3 here): the stall
-    # is as close to the boundary as its vanishing duration says (dT3/dphi ~ 3 there)
-    vanishing = start.active[0].value
-    assert 0 <= vanishing < 1e-2
-    assert start.parameters["phi"] == pytest.approx(boundary_phi(1.0), abs=vanishing + 1e-5)
+    # where IPOPT stalls depends on rounding (a duration of 4e-6 to 2e-3 here, at alpha
+    # just below 1): the stall is as close to the boundary at its own alpha as its
+    # vanishing duration says (dT3/dphi ~ 3 there)
+    vanishing, alpha = start.active[0].value, start.parameters["alpha"]
+    assert 0 <= vanishing < 1e-2 and 0.99 < alpha <= 1.0
+    assert start.parameters["phi"] == pytest.approx(boundary_phi(alpha), abs=vanishing + 1e-5)
     assert best.role is Role.NEIGHBOUR and best.orbit_type == "E1" and best.true_optimum
     assert best.parameters == pytest.approx({"eps": EPS, "phi": 3.0, "alpha": 1.0}, abs=1e-9)
     assert best.value == pytest.approx(vbar(3.0, 1.0), abs=1e-9)

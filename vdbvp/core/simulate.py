@@ -372,25 +372,38 @@ class Simulator:
         opt = self.options
         y = np.zeros(self.n) if y0 is None else np.array(y0, float)
         y[self.k_phase] = 0.0
-        mode, known = None, None
+        mode, known, steps = None, None, []
         for _ in range(opt.transient_periods):
             start = self.num.choose(self.system.initial_rules, y, self.p)
             segs, y_end, end = self.run_period(y, mode)
             y_end[self.k_phase] = 0.0
-            step = np.max(np.abs(y_end - y))
-            if step <= opt.newton_tol:        # a stick phase forgets the past: done
+            steps.append(y_end - y)
+            if np.max(np.abs(steps[-1])) <= opt.newton_tol:   # a stick phase forgets the past
                 return self._orbit(segs, "simulation", newton_iterations=0)
             # Newton's first map, if it starts in the mode Newton's maps start in
             known = (y, y_end, segs) if (mode or start) == start else None
             y, mode = y_end, end
-        y, its, segs, info = self._newton(*(known or (y, None, None)))
+        y, its, segs, info = self._newton(*(known or (y, None, None)),
+                                          B=self._contraction(steps) if known else None)
         return self._orbit(segs, "simulation+newton", newton_iterations=its, **info)
 
-    def _newton(self, y: np.ndarray, Py: np.ndarray | None = None, segs=None):
+    def _contraction(self, steps: list):
+        """A first secant model of dG/dx = dP/dx - I from the transient's last two
+        steps: (c - 1) I with c their ratio (exact for one free state); None if
+        there are not two."""
+        if len(steps) < 2:
+            return None
+        free = [i for i in range(self.n) if i != self.k_phase]
+        a, b = steps[-2][free], steps[-1][free]
+        c = float(np.dot(a, b) / np.dot(a, a))
+        return (c - 1.0) * np.eye(len(free)) if np.isfinite(c) else None
+
+    def _newton(self, y: np.ndarray, Py: np.ndarray | None = None, segs=None, B=None):
         """Fixed point of the period map near y: Newton on G(x) = P(x) - x, the
         Jacobian by central differences, then by Broyden's secant updates while
         they reduce |G| as ``_newton_step`` asks (a map a step instead of 2n + 1).
-        ``Py``, ``segs``: P(y) and its segments, if known.
+        ``Py``, ``segs``: P(y) and its segments, if known; ``B``: a first secant
+        model of dG/dx, if any.
 
         Accepted once |G| is at most newton_tol (or fixed_point_tol / |(J - I)^-1|
         where the contraction is weak, so that x itself is that accurate), or, when
@@ -416,7 +429,7 @@ class Simulator:
             Px = P(x)
         else:
             Px, last["x"], last["segs"] = Py[free], x, segs
-        noise, gain, B = None, 1.0, None         # gain: |(J - I)^-1|, the error of x per |G|
+        noise, gain = None, 1.0                  # gain: |(J - I)^-1|, the error of x per |G|
         for it in range(opt.newton_maxiter + 1):
             r = float(np.max(np.abs(Px - x)))
             if r <= max(min(opt.newton_tol, opt.fixed_point_tol / gain), 4 * (noise or 0.0)):
