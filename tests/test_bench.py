@@ -45,3 +45,12 @@ def test_quick_benchmark_runs_and_reports(tmp_path):
         assert r["max_eps_error"] <= 1e-10 and r["accurate"]
     text = md.read_text()
     assert "| vdbvp | newton-compiled | 2 x 5 |" in text and "AUTO-07p was not run" in text
+
+
+def test_the_ipopt_floor_is_one_iteration_of_the_smallest_problem():
+    """The floor the IPOPT target is judged against: a converged single iteration, so
+    its time is IPOPT's cost per call and not a harder problem's."""
+    from vdbvp.bench.__main__ import ipopt_floor
+    floor = ipopt_floor(solves=5)
+    assert floor["status"] == "Solve_Succeeded" and floor["iterations"] == 1
+    assert 0 < floor["ms_per_solve"] < 1e3

@@ -136,6 +136,7 @@ def _results(args, repeats, load0, table, sweep) -> dict:
     if not args.quick:
         results["cold_start_s"] = cold_start()
         results["classification"] = classification()
+        results["ipopt_floor"] = ipopt_floor()
     return results
 
 
@@ -156,6 +157,25 @@ def classification(alpha: float = 0.456) -> dict:
              if t != vds_oracle.periodic_orbit(eps, alpha, phi)["orbit_type"]]
     return {"points": len(pts), "ms_per_point": 1e3 * cpu / len(pts),
             "types": sorted(set(types)), "wrong": wrong}
+
+
+def ipopt_floor(solves: int = 300) -> dict:
+    """CPU per IPOPT solve of the smallest square problem, x - 1 = 0 from 1 + 1e-6 (one
+    iteration), with the options of vdbvp's IPOPT corrector (``square_nlpsol``): the
+    cost of calling IPOPT at all, whatever the problem."""
+    import casadi as ca
+
+    from ..core.solvers import square_nlpsol
+    x, p = ca.SX.sym("x"), ca.SX.sym("p")
+    solver = square_nlpsol("floor", x, p, x - p)
+    args = {"x0": 1.0 + 1e-6, "p": 1.0, "lbg": 0.0, "ubg": 0.0}
+    solver(**args)
+    c0 = time.process_time()
+    for _ in range(solves):
+        solver(**args)
+    cpu = time.process_time() - c0
+    return {"ms_per_solve": 1e3 * cpu / solves, "iterations": solver.stats()["iter_count"],
+            "status": solver.stats()["return_status"]}
 
 
 def _print(results: dict) -> None:

@@ -41,7 +41,7 @@ def _sweep(rows: list) -> list:
     return lines
 
 
-def _verdict(runs: list) -> list:
+def _verdict(runs: list, floor: dict | None = None) -> list:
     ref = cheapest(runs, "AUTO-07p")
     if ref is None:
         return ["AUTO-07p was not run (`--auto DIR`), so there is no ratio."]
@@ -56,6 +56,14 @@ def _verdict(runs: list) -> list:
                                          f"{'met' if ratio <= target else 'missed'})")
         out.append(f"* vdbvp {config} at its cheapest accurate mesh {best.ntst} x {best.ncol}: "
                    f"{best.ms_per_step:.3f} ms, **{ratio:.2f}x** AUTO{goal}.")
+    if floor:
+        budget = 3.0 * ref.ms_per_step
+        out.append(f"* IPOPT's own floor: {floor['ms_per_solve']:.3f} ms per solve of the "
+                   f"smallest square problem (one unknown, {floor['iterations']} iteration, "
+                   f"{floor['status']}, vdbvp's IPOPT options), against a 3x budget of "
+                   f"{budget:.3f} ms per step: "
+                   + ("no corrector that calls IPOPT at every step can meet that target."
+                      if floor["ms_per_solve"] > budget else "below the budget."))
     for r in runs:
         if r.tool == "vdbvp" and r.config.endswith("multipliers") and r.cpu_s:
             out.append(f"* vdbvp {r.config} at {r.ntst} x {r.ncol} (what `continue_curve` "
@@ -115,7 +123,7 @@ def markdown(results: dict, runs: list, sweep: list) -> str:
         "",
         *_table(runs, ref),
         "",
-        *_verdict(runs),
+        *_verdict(runs, results.get("ipopt_floor")),
         "",
         "The rows without multipliers time the continuation with vdbvp's admissibility "
         "monitors but without the Floquet multipliers that the guarded route also "
