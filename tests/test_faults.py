@@ -1,5 +1,6 @@
 """Fault injection: a corrector that fails, NaN in the residual mid-continuation, an event
 that cannot be located, a run that fails. Each is a labelled, reported outcome."""
+import math
 import json
 import subprocess
 import sys
@@ -106,3 +107,30 @@ branches:
     assert "found no adding_sliding point" in r.stderr
     rec = json.loads((tmp_path / "out" / "run.json").read_text())
     assert rec["status"] == "failed" and "found no adding_sliding point" in rec["error"]
+
+
+def _noisy_locate(f, tol=1e-10):
+    """IllinoisLocator on a scalar 'branch' u = s, event f(s), bracket (0, 1)."""
+    from vdbvp.core.locators import IllinoisLocator
+    return IllinoisLocator().locate(lambda s: np.array([s]), lambda u: f(float(u[0])),
+                                    0.0, f(0.0), 1.0, np.array([1.0]), f(1.0), tol)
+
+
+def test_a_root_in_rounding_noise_is_located_where_its_sign_changes():
+    """An event function whose values carry noise of 3 tol (a monitor at a fold, where the
+    corrected point is ill-conditioned) never drops below tol; its sign change is pinned to
+    a bracket over which it moves by less than tol: located there, the value its noise."""
+    def f(s):
+        noise = 3e-10 * math.sin(1e13 * s)          # deterministic, 3x the tolerance
+        return 0.4 - s + noise
+    loc = _noisy_locate(f)
+    assert loc.status is LocateStatus.LOCATED
+    assert abs(loc.s - 0.4) < 1e-9 and 1e-10 < abs(loc.value) <= 1e-9
+    assert loc.bracket[1] - loc.bracket[0] <= 1e-10
+
+
+def test_a_jump_is_not_located():
+    """A sign change without a zero (a jump of 1) is bracketed ever closer but never
+    located: its values stay large."""
+    loc = _noisy_locate(lambda s: 0.5 if s < 0.3 else -0.5)
+    assert loc.status is LocateStatus.NOT_CONVERGED and abs(loc.value) == 0.5

@@ -49,9 +49,10 @@ class IllinoisLocator(EventLocator):
         lo, hi = (a, b) if a < b else (b, a)
         # until a trial inside the bracket converges, nothing is located
         best = Located(b, ub, fb, LocateStatus.FAILED, (lo, hi))
+        slope = abs(fb - fa) / abs(b - a) if b != a else 0.0
         side = 0
         for _ in range(self.max_iter):
-            if abs(best.value) <= tol:
+            if abs(best.value) <= tol or _pinned(best, a, b, slope, tol):
                 best.status = LocateStatus.LOCATED
                 break
             if fa == fb or abs(b - a) < 1e-14:
@@ -78,3 +79,12 @@ class IllinoisLocator(EventLocator):
                 side = 1
             best.bracket = (min(a, b), max(a, b))
         return best
+
+
+def _pinned(best: Located, a: float, b: float, slope: float, tol: float) -> bool:
+    """The sign change held in a bracket where the event function's linear model is
+    below tol, and a trial's value within 10 tol: what is left is the function's own
+    rounding (near a fold the corrected point, and so the monitor, is noisy), not a
+    jump (whose values stay large)."""
+    return (best.status is not LocateStatus.FAILED and abs(b - a) * slope <= tol
+            and abs(best.value) <= 10 * tol)

@@ -48,7 +48,9 @@ LABEL_ORDER = [PointKind.C2, PointKind.CS, PointKind.SS, PointKind.AS, PointKind
 class LocateStatus(enum.Enum):
     """How well a special point was located; the value says what it means."""
 
-    LOCATED = "located: the event function is below locate_tol at the point"
+    LOCATED = ("located: the event function is below locate_tol at the point, or its sign "
+               "change is pinned to a bracket over which it moves by less than locate_tol "
+               "(then the value, at most 10 locate_tol, is the function's rounding)")
     NOT_CONVERGED = ("not converged: the event function stayed above locate_tol inside the "
                      "bracket; the point before the event is reported with the bracket and "
                      "the best residual; lower h_max or raise locate_tol")
