@@ -1,7 +1,7 @@
 """Where the parallel parts of a run execute: in this process, or on Dask.
 
 Every parallel part of vdbvp (type-grid rows, discovery walks, panels, sweep
-slices, the figure files of ``vdbvp reproduce``) is one call of
+slices, the panels and other run files of ``vdbvp reproduce``) is one call of
 :meth:`Engine.map`: ordered results, an exception in a task re-raised here as
 a one-line :class:`TaskError` naming the task, Ctrl-C cancelling everything.
 Tasks are plain functions of picklable data (a system is passed as its

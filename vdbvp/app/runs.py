@@ -95,13 +95,18 @@ def _guarded(folder: OutputFolder, record: dict, work):
     """Run ``work()``; on Ctrl-C or an error, run.json says so before it propagates."""
     try:
         return work()
-    except KeyboardInterrupt:
-        _status(folder, record, "interrupted")
+    except BaseException as exc:
+        _stopped(folder, record, exc)
         raise
-    except Exception as exc:
+
+
+def _stopped(folder: OutputFolder, record: dict, exc: BaseException) -> None:
+    """run.json says that the run stopped: interrupted (Ctrl-C) or failed (an error)."""
+    if isinstance(exc, KeyboardInterrupt):
+        _status(folder, record, "interrupted")
+    elif isinstance(exc, Exception):
         _status(folder, record, "failed", error=str(exc).splitlines()[0] if str(exc) else
                 type(exc).__name__)
-        raise
 
 
 def _status(folder: OutputFolder, record: dict, status: str, **fields) -> None:
@@ -170,44 +175,81 @@ def _plot_plane(cfg: RunConfig, rec: "_Recorder") -> None:
                       figure_notes=fig.notes())
 
 
+class PanelRun:
+    """A panels run into an open folder, in two halves with the tasks between them:
+    ``jobs`` (:class:`PlaneJob`, tasks of :func:`plane_task`, named ``names``) are the
+    panels still to compute, each written by :meth:`arrived` as it comes (in any
+    order), then :meth:`finish` draws the figure of all panels. ``run_file`` runs the
+    jobs alone; ``vdbvp reproduce`` runs them among the tasks of other files."""
+
+    def __init__(self, cfg: RunConfig, folder: OutputFolder, engine: Engine, formats):
+        self.cfg, self.folder, self.engine, self.formats = cfg, folder, engine, formats
+        self.t0 = time.perf_counter()
+        self.record = {**_header(cfg, engine), "panels": [
+            {"name": p.name, "dir": p.name, "fixed": p.full_fixed} for p in cfg.panels]}
+        _status(folder, self.record, "running")
+        self.cfgs, self.subs, self.records = [], [], [None] * len(cfg.panels)
+        self.jobs, self.names, self._todo = [], [], []     # filled by start()
+
+    def start(self) -> None:
+        """The panels' folders; a resumed run keeps its complete panels, the others
+        become ``jobs``."""
+        cfg, folder = self.cfg, self.folder
+        self.cfgs = [cfg.for_panel(p) for p in cfg.panels]
+        self.subs = [folder.sub(p.name) for p in cfg.panels]
+        for i, sub in enumerate(self.subs):
+            if (sub.previous or {}).get("status") == "complete" and folder.previous:
+                self.records[i] = sub.previous                   # resumed: keep it
+            else:
+                self._todo.append((i, _Recorder(self.cfgs[i], sub, self.engine,
+                                                self.formats)))
+        self.jobs = [PlaneJob(self.cfgs[i].portable(), rec.done) for i, rec in self._todo]
+        self.names = [f"panel {cfg.panels[i].name}" for i, _ in self._todo]
+
+    def arrived(self, k: int, result: PlaneResult) -> None:
+        """Write job ``k``'s panel (its folder's curves, figure, run.json)."""
+        i, rec = self._todo[k]
+        self.records[i] = _finish_plane(self.cfgs[i], rec, result)
+
+    def finish(self) -> dict:
+        """The figure of all panels; status complete."""
+        from .plot import plot_panels
+        missing = [p.name for p, r in zip(self.cfg.panels, self.records) if r is None]
+        if missing:
+            raise RunError(f"{self.cfg.file}: panels {', '.join(missing)} were not computed")
+        fig = plot_panels(self.records, [s.path for s in self.subs],
+                          self.folder.file(self.cfg.problem, ".png"),
+                          self.cfg.title or self.cfg.problem, self.formats)
+        self.record.update(figures=[f.name for f in fig.files], figure_notes=fig.notes())
+        self.record.update(figure=f"{self.cfg.problem}.png",
+                           wall_time=time.perf_counter() - self.t0)
+        _status(self.folder, self.record, "complete")
+        return {**self.record, "panel_records": self.records}
+
+    def stopped(self, exc: BaseException) -> None:
+        """run.json says that the run stopped, unless it is complete."""
+        if self.record["status"] != "complete":
+            _stopped(self.folder, self.record, exc)
+
+
 def _run_panels(cfg: RunConfig, folder: OutputFolder, quiet: bool, engine: Engine,
                 formats) -> dict:
     """The panels are tasks of the engine; each is written here as it arrives."""
-    t0 = time.perf_counter()
-    record = {**_header(cfg, engine), "panels": [{"name": p.name, "dir": p.name,
-                                                  "fixed": p.full_fixed} for p in cfg.panels]}
-    _status(folder, record, "running")
+    run = PanelRun(cfg, folder, engine, formats)
     bar = _progress(quiet)
 
-    def work():
-        cfgs = [cfg.for_panel(p) for p in cfg.panels]
-        subs = [folder.sub(p.name) for p in cfg.panels]
-        records = [None] * len(cfgs)
-        todo = []
-        for i, sub in enumerate(subs):
-            if (sub.previous or {}).get("status") == "complete" and folder.previous:
-                records[i] = sub.previous                   # resumed: keep it
-            else:
-                todo.append((i, _Recorder(cfgs[i], sub, engine, formats)))
+    def arrived(k, result):
+        run.arrived(k, result)
+        bar.update()
 
-        def arrived(k, result):
-            i, rec = todo[k]
-            records[i] = _finish_plane(cfgs[i], rec, result)
-            bar.update()
-        engine.map(plane_task, [PlaneJob(cfgs[i].portable(), rec.done) for i, rec in todo],
-                   [f"panel {cfg.panels[i].name}" for i, _ in todo], arrived)
-        from .plot import plot_panels
-        fig = plot_panels(records, [s.path for s in subs], folder.file(cfg.problem, ".png"),
-                          cfg.title or cfg.problem, formats)
-        record.update(figures=[f.name for f in fig.files], figure_notes=fig.notes())
-        return records
+    def work():
+        run.start()
+        engine.map(plane_task, run.jobs, run.names, arrived)
+        return run.finish()
     try:
-        records = _guarded(folder, record, work)
+        return _guarded(folder, run.record, work)
     finally:
         bar.close()
-    record.update(figure=f"{cfg.problem}.png", wall_time=time.perf_counter() - t0)
-    _status(folder, record, "complete")
-    return {**record, "panel_records": records}
 
 
 # ------------------------------------------------------------------ sweeps

@@ -8,6 +8,7 @@ from the two comparisons. The claims are computed per figure (figures.CLAIMS).
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -38,31 +39,105 @@ def _one(path):
 # the paper's figures: the run files the claims read (the other files in problems/ are
 # the toolkit's own examples, run by the tests)
 PAPER_RUNS = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10")
+# seconds of one task (a panel, or the whole file) measured with --workers 2: the tasks
+# go to the engine longest first, so that the workers finish together
+TASK_SECONDS = {"fig5": 56, "fig3": 53, "fig7": 34, "fig6": 28, "fig10": 27, "fig8": 9.5,
+                "fig4": 7.5, "fig9": 6.2, "fig2": 1.5}
 
 
-def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS) -> dict:
-    """The run files ``names`` of ``problems``, each a task of ``engine``, written to
-    ``out/<stem>`` as it arrives (a reproduction replaces the last)."""
-    from ..app.outdir import OutputFolder
-    from ..io import atomic_path
-    files = [problems / f"{name}.yaml" for name in names]
-    missing = [f.name for f in files if not f.exists()]
-    if missing:
-        raise VdbvpError(f"{problems}: the paper's run files {', '.join(missing)} are missing")
-    # the slow multi-panel files first, so that two workers finish together
-    files.sort(key=lambda f: -len(f.read_text()))
-    times = {}
+def _task(item):
+    """A task of the reproduction: ``(fn, argument)``, a file's task (_one for a whole
+    file, runs.plane_task for a panel)."""
+    fn, arg = item
+    return fn(arg)
 
-    def arrived(i, result):
-        data, sec = result
-        with OutputFolder.open(out / files[i].stem, force=True) as folder:   # regenerated
+
+class _Whole:
+    """A run file computed whole in one task (_one), written when it arrives."""
+
+    def __init__(self, path: Path, out: Path):
+        self.stem, self.path, self.out, self.seconds = path.stem, path, out, 0.0
+        self.items, self.names = [(_one, path)], [f"run {path.name}"]
+
+    def arrived(self, k: int, result) -> None:
+        from ..app.outdir import OutputFolder
+        from ..io import atomic_path
+        data, self.seconds = result
+        with OutputFolder.open(self.out, force=True) as folder:   # regenerated
             for rel, blob in data.items():
                 (folder.path / rel).parent.mkdir(parents=True, exist_ok=True)
                 with atomic_path(folder.path / rel) as tmp:
                     tmp.write_bytes(blob)
-        times[files[i].stem] = sec
-    engine.map(_one, files, [f"run {f.name}" for f in files], arrived)
-    return times
+
+    def stopped(self, exc) -> None:
+        """Nothing to say: the last reproduction's files stay until these arrive."""
+
+
+class _Panels:
+    """A run file of panels (runs.PanelRun), a task per panel: its folder is open from
+    the start, each panel is written as it arrives, the figure of all panels after the
+    last. ``seconds``: the panels' tasks and their writing here."""
+
+    def __init__(self, path: Path, cfg, folder, engine):
+        from ..app.runs import PanelRun, plane_task
+        self.stem, self.seconds = path.stem, 0.0
+        self.run = PanelRun(cfg, folder, engine, ("png",))
+        try:
+            self.run.start()
+        except BaseException as exc:
+            self.run.stopped(exc)
+            raise
+        self.items = [(plane_task, job) for job in self.run.jobs]
+        self.names = [f"{path.name} {name}" for name in self.run.names]
+        self.left = len(self.items)
+
+    def arrived(self, k: int, result) -> None:
+        t = time.perf_counter()
+        self.run.arrived(k, result)
+        self.left -= 1
+        if not self.left:
+            self.run.finish()
+        self.seconds += result.seconds + time.perf_counter() - t
+
+    def stopped(self, exc) -> None:
+        self.run.stopped(exc)
+
+
+def _file_run(path: Path, out: Path, engine, stack):
+    """How ``vdbvp reproduce`` runs a file: a panels file a task per panel (into its
+    folder, opened and locked on ``stack``), any other file whole."""
+    from ..app.config import load_run
+    from ..app.outdir import OutputFolder
+    cfg = load_run(path)
+    if not cfg.panels:
+        return _Whole(path, out)
+    folder = stack.enter_context(OutputFolder.open(out, force=True))     # regenerated
+    return _Panels(path, cfg, folder, engine)
+
+
+def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS) -> dict:
+    """The run files ``names`` of ``problems`` into ``out/<stem>`` (a reproduction
+    replaces the last), as one map of ``engine``: a task per panel of a panels file,
+    one per other file, longest first (TASK_SECONDS); each file is written as its
+    tasks arrive. Returns the seconds of each file's tasks."""
+    files = [problems / f"{name}.yaml" for name in names]
+    missing = [f.name for f in files if not f.exists()]
+    if missing:
+        raise VdbvpError(f"{problems}: the paper's run files {', '.join(missing)} are missing")
+    runs = []
+    with contextlib.ExitStack() as stack:
+        try:
+            for f in files:
+                runs.append(_file_run(f, out / f.stem, engine, stack))
+            tasks = sorted(((r, k) for r in runs for k in range(len(r.items))),
+                           key=lambda t: -TASK_SECONDS.get(t[0].stem, 0.0))
+            engine.map(_task, [r.items[k] for r, k in tasks], [r.names[k] for r, k in tasks],
+                       lambda j, result: tasks[j][0].arrived(tasks[j][1], result))
+        except BaseException as exc:
+            for r in runs:
+                r.stopped(exc)
+            raise
+    return {r.stem: r.seconds for r in runs}
 
 
 def claims(out: Path, workers: int = 1) -> list:
