@@ -172,8 +172,10 @@ class Continuation:
         return self.margins(u).flat
 
     def watch(self, name: str, fn, kind: PointKind, value: float = 0.0,
-              terminal: bool = False, source=None) -> None:
-        self.manifold.monitors.append(Monitor(name, fn, kind, terminal, value, source=source))
+              terminal: bool = False, source=None, vector=None) -> None:
+        """``vector``: (g, i) when fn(u) is g(u)[i] for a g other monitors share."""
+        self.manifold.monitors.append(Monitor(name, fn, kind, terminal, value, source=source,
+                                              vector=vector))
 
     # ---- running
     def start(self, w: np.ndarray, params: dict, direction: dict) -> Point:

@@ -55,14 +55,25 @@ class Stability:
 
     def function(self, name: str, u: np.ndarray) -> float:
         """A test function at u (NaN when the multipliers are unknown)."""
-        v = bifurcation_functions(self.at(u))[name]
-        return 0.0 if abs(v) < NEUTRAL_BAND else v
+        return _banded(bifurcation_functions(self.at(u))[name])
+
+    def functions(self, u: np.ndarray) -> list:
+        """Every test function of MONITORS at u, in its order (one evaluation)."""
+        f = bifurcation_functions(self.at(u))
+        return [_banded(f[name]) for name in MONITORS]
 
     def watch(self, names=tuple(MONITORS)) -> None:
-        """Add the non-terminal monitors ``names`` (keys of MONITORS) to the continuation."""
+        """Add the non-terminal monitors ``names`` (keys of MONITORS) to the continuation;
+        they share one evaluation of the test functions per point."""
+        shared, order = self.functions, list(MONITORS)    # one bound method for the atlas
         for name in names:
             kind, what = MONITORS[name]
-            self.c.watch(what, lambda u, name=name: self.function(name, u), kind, source=name)
+            self.c.watch(what, lambda u, name=name: self.function(name, u), kind, source=name,
+                         vector=(shared, order.index(name)))
+
+
+def _banded(v: float) -> float:
+    return 0.0 if abs(v) < NEUTRAL_BAND else v
 
 
 def stability_for(continuation) -> Stability:
