@@ -313,17 +313,18 @@ def _write_specials(g, branch, str_t) -> None:
 
 
 def _node_table(bvp: DiscreteBVP, W: np.ndarray, i: int):
-    """Physical times (points x nodes) and states (points x nodes x n) of piece i."""
-    m = bvp.meshes[i]
-    times, states = [], []
-    for w in W:
-        dur = bvp.durations(w)
-        t0 = bvp.start_time(w) + float(np.sum(dur[:i]))
-        ws, T = bvp.segment_unknowns(w, i)
-        tau, ys = m.node_values(np.asarray(ws))
-        times.append(t0 + tau * float(T))
-        states.append(ys)
-    return np.array(times), np.array(states)
+    """Physical times (points x nodes) and states (points x nodes x n) of piece i: the
+    nodes of :meth:`SegmentMesh.node_values`, for all points at once."""
+    m, o = bvp.meshes[i], bvp.offsets[i]
+    n, d = m.n, m.d
+    tau = np.append((m.mesh[:-1, None] + m.h[:, None] * m.c).ravel(), 1.0)
+    chunks = W[:, o: o + m.nvar].reshape(len(W), m.ntst * (d + 1), n)
+    last = chunks[:, -(d + 1):, :]
+    ends = np.array([c.T @ m.D for c in last]).reshape(len(W), 1, n)
+    dur = np.array([[w[oo + mm.nvar] for oo, mm in zip(bvp.offsets, bvp.meshes)] for w in W])
+    t0 = np.array([bvp.start_time(w) for w in W]) + np.sum(dur[:, :i], axis=1)
+    times = t0[:, None] + tau[None, :] * W[:, o + m.nvar][:, None]
+    return times.reshape(len(W), -1), np.concatenate([chunks, ends], axis=1)
 
 
 def load_solution(h5_path, branch: str, step: int, system=None,
