@@ -436,7 +436,14 @@ class _Joined:
 
     def __init__(self, a, t_cut: float, b, n: int):
         self.a, self.t_cut, self.b, self.n = a, t_cut, b, n
-        self.offset = np.asarray(a(t_cut))[n:]
+        self._offset = None
+
+    @property
+    def offset(self) -> np.ndarray:
+        """The first part's quadratures at the cut (on first use: most callers want states)."""
+        if self._offset is None:
+            self._offset = np.asarray(self.a(self.t_cut))[self.n:]
+        return self._offset
 
     def states(self, t: float) -> np.ndarray:
         return (self.a if t <= self.t_cut else self.b).states(t)
@@ -460,10 +467,18 @@ class _CollocationDense:
         self.mesh, self.quads, self.rhs = mesh, quads, rhs
         g, wts = np.polynomial.legendre.leggauss(mesh.d + 2)
         self.gx, self.gw = 0.5 * (g + 1), 0.5 * wts
-        # running integrals at the mesh points
-        self.cum = [np.zeros(len(quads))]
-        for k in range(mesh.ntst):
-            self.cum.append(self.cum[-1] + self._int(mesh.mesh[k], mesh.mesh[k + 1]))
+        self._cum = None
+
+    @property
+    def cum(self) -> list:
+        """Running integrals at the mesh points, on first use (margins and restarts need
+        only states)."""
+        if self._cum is None:
+            cum = [np.zeros(len(self.quads))]
+            for k in range(self.mesh.ntst):
+                cum.append(cum[-1] + self._int(self.mesh.mesh[k], self.mesh.mesh[k + 1]))
+            self._cum = cum
+        return self._cum
 
     def _int(self, a: float, b: float) -> np.ndarray:
         if not self.quads or b <= a:
