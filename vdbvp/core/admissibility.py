@@ -419,6 +419,14 @@ class NodeMargins:
         return MarginMap(self, *self.values(w, p))
 
 
+def node_margins(bvp) -> "NodeMargins":
+    """The (interpreted) NodeMargins of a DiscreteBVP, built once for all its users."""
+    nm = bvp.derived.get("node_margins")
+    if nm is None:
+        nm = bvp.derived["node_margins"] = NodeMargins(bvp)
+    return nm
+
+
 class MarginMap(Mapping):
     """Read-only {MarginKey: Margin} over one flat evaluation; Margins built on demand."""
 

@@ -16,6 +16,7 @@ its durations sum to the period and t = 0 falls wherever it falls.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -94,13 +95,29 @@ class SignatureProblem:
         raise SignatureError(f"no segment {label} in {self!r}")
 
 
+BVP_CACHE = 32          # DiscreteBVPs kept per system (each a few MB of CasADi graphs)
+
+
 def discretize(problem: SignatureProblem, settings: Collocation = Collocation(),
                meshes: list | None = None) -> "DiscreteBVP":
-    """Join a model and discretisation settings (uniform meshes unless given)."""
+    """Join a model and discretisation settings (uniform meshes unless given).
+
+    Equal problems on equal meshes share one DiscreteBVP (it is not changed once
+    built): a discovery builds the same few signatures over and over."""
     n = len(problem.system.states)
     if meshes is None:
         meshes = [SegmentMesh.uniform(n, settings.ntst, settings.ncol) for _ in problem.pieces]
-    return DiscreteBVP(problem, settings, meshes)
+    key = (tuple(problem.signature), problem.splits, problem.open_section, settings,
+           tuple((m.n, m.d, m.mesh.tobytes()) for m in meshes))
+    # per system as it is now: numeric() is rebuilt whenever the system changes
+    kept = problem.system.numeric().derived.setdefault("bvps", OrderedDict())
+    bvp = kept.pop(key, None)
+    if bvp is None:
+        bvp = DiscreteBVP(problem, settings, meshes)
+    kept[key] = bvp                                 # most recent last
+    if len(kept) > BVP_CACHE:
+        kept.popitem(last=False)
+    return bvp
 
 
 @dataclass
@@ -181,6 +198,7 @@ class DiscreteBVP:
                       for name, q in sysm.quadratures.items()}
         self._num = num
         self._solver = None
+        self.derived = {}          # built from this BVP alone (margins, outputs): shared
 
     # ---- symbolic views for conditions (expressions in w_sym, p_sym)
     def start_expr(self, i: int):

@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError
-from .admissibility import MarginKey, NodeMargins, point_kind
+from .admissibility import MarginKey, node_margins, point_kind
 from .atlas import Atlas, AtlasOptions, Manifold, Monitor
 from .bvp import BVPSolution, SignatureProblem, discretize
 from .collocation import Collocation
@@ -82,7 +82,7 @@ class Continuation:
         self.manifold = Manifold(self.u_sym, G(bvp.w_sym, p_full), coords, dict(self.boxes or {}),
                                  periodic, [], describe, self._weights())
         self.atlas = Atlas(self.manifold, self.options, self.corrector, self.locator)
-        self._node_margins = NodeMargins(bvp)
+        self._node_margins = node_margins(bvp)
         self._cache = {}
         self._outputs = {}
 
@@ -129,15 +129,21 @@ class Continuation:
 
     def output(self, name: str, u: np.ndarray) -> float:
         """A named output of the system at u (mean over the period, max or min)."""
-        if name not in self._outputs:
-            self._outputs[name] = self.function_of_u(f"out_{name}", self.bvp.output_expr(name))
-        return float(self._outputs[name](u))
+        f = self._outputs.get(name)
+        if f is None:
+            # of (w, p) alone: built once per BVP, for every continuation sharing it
+            bvp, nw = self.bvp, self.bvp.nw
+            key = ("output", name)
+            if key not in bvp.derived:
+                bvp.derived[key] = _compiled_of(f"out_{name}", bvp, bvp.output_expr(name))
+            g = bvp.derived[key]
+            f = self._outputs[name] = lambda u: float(g(u[:nw], self.params_of(u))[0][0])
+        return f(u)
 
     def function_of_u(self, name: str, expr):
         """``expr`` of (w, p) as a float-valued Python function of u, on fixed buffers
         (monitors call it at every point)."""
-        f = compiled_function(ca.Function(name, [self.bvp.w_sym, self.bvp.p_sym],
-                                          [ca.densify(ca.SX(expr))]))
+        f = _compiled_of(name, self.bvp, expr)
         nw = self.bvp.nw
         return lambda u: float(f(u[:nw], self.params_of(u))[0][0])
 
@@ -189,6 +195,11 @@ class Continuation:
 
     def run(self, start: Point, progress=None) -> Branch:
         return self.atlas.run(start, progress=progress)
+
+
+def _compiled_of(name: str, bvp, expr):
+    """``expr`` of the BVP's (w, p) on fixed buffers."""
+    return compiled_function(ca.Function(name, [bvp.w_sym, bvp.p_sym], [ca.densify(ca.SX(expr))]))
 
 
 def _wrapped(system, name: str, value) -> float:

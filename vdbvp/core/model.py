@@ -514,6 +514,9 @@ class NumericSystem:
         per = system.period_expr
         self.period = ca.Function("period", [p], [per if per is not None else ca.SX.nan()])
         self._rates = {}
+        # what other modules build from the system as it is now (DiscreteBVPs): it goes
+        # with this object when the system changes
+        self.derived = {}
 
     def event_rate(self, event: str, mode: str) -> ca.Function:
         """d/dt of an event function along a mode's vector field."""
