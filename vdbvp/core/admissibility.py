@@ -341,6 +341,7 @@ class NodeMargins:
         for d in dur:                              # the orbit's own time at each piece
             start.append(t0 + cum)
             cum = cum + d
+        start_v, dur_v = ca.vertcat(*start), ca.vertcat(*dur)
         self.keys, self._trips, vals, times = [], [], [], []
         series, inside = [], []
         for rec in self.layout:
@@ -359,11 +360,12 @@ class NodeMargins:
             if "inside" in rec:
                 o, ncols, labels, pi, ta, keep, cuts = rec["inside"]
                 nodes = np.nonzero(keep)[0]
+                at = pi[nodes].tolist()
+                # whole columns: one CasADi call each, not one per node
+                ts = start_v[at, 0] + ca.DM(ta[nodes]) * dur_v[at, 0]
                 for j, label in enumerate(labels):
                     inside.append(add(MarginKey(k, MarginKind.INSIDE, label), np.nan))
-                    c = [raw[o + q * len(labels) + j] for q in nodes]
-                    ts = [start[pi[q]] + ta[q] * dur[pi[q]] for q in nodes]
-                    series.append((c, ts, cuts))
+                    series.append((raw[(o + nodes * len(labels) + j).tolist(), 0], ts, cuts))
             if "boundary" in rec:
                 o_rate, guards, target = rec["boundary"]
                 t_end = start[idx[-1]] + dur[idx[-1]]
@@ -380,20 +382,25 @@ class NodeMargins:
 
     def _pack(self, vals, times, series):
         """The output vector; offsets of its parts and of each inside series kept."""
-        K, cs, ts, flags, self._series = len(vals), [], [], [], []
+        K, cs, ts, flags, self._series, n_c = len(vals), [], [], [], [], 0
         for n, (c, t, cuts) in enumerate(series):
-            self._series.append((len(cs), len(c)))
-            for q in range(len(c)):
-                interior = 0 < q < len(c) - 1 and q not in cuts
-                flags.append((c[q] <= c[q - 1]) * (c[q] <= c[q + 1]) if interior else 0)
-            cs += c
-            ts += t
+            m = c.numel()
+            self._series.append((n_c, m))
+            n_c += m
+            # interior minima: no neighbour lower (never at an end or a cut)
+            mid = (c[1: m - 1] <= c[0: m - 2]) * (c[1: m - 1] <= c[2: m]) if m > 2 else ca.SX(0, 1)
+            for q in cuts:
+                if 0 < q < m - 1:
+                    mid[q - 1] = 0
+            flags += [ca.SX(0)] + ([mid, ca.SX(0)] if m > 1 else [])
+            cs.append(c)
+            ts.append(t)
         self._off = {"c": 2 * K}
-        self._off["t"] = self._off["c"] + len(cs)
-        self._off["f"] = self._off["t"] + len(ts)
+        self._off["t"] = self._off["c"] + n_c
+        self._off["f"] = self._off["t"] + n_c
         self._s_id = np.concatenate([np.full(m, n) for n, (_, m) in enumerate(self._series)]) \
             if series else np.zeros(0, int)
-        return ca.vertcat(*[ca.SX(x) for x in vals + times + cs + ts + flags])
+        return ca.vertcat(*[ca.SX(x) for x in vals + times], *cs, *ts, *flags)
 
     def values(self, w, p) -> tuple:
         """(values, times, present) in the order of ``keys``; absent margins are NaN."""
