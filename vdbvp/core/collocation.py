@@ -107,21 +107,21 @@ class SegmentMesh:
     # ---- symbolic / numeric (works for SX, MX and numpy)
     def intervals(self, w):
         """Yield (k, Z) with Z = [start | Gauss values] (n x (d+1)) per interval."""
-        n, m = self.n, self.n * (self.d + 1)
         for k in range(self.ntst):
-            chunk = w[k * m: (k + 1) * m]
-            if isinstance(w, np.ndarray):
-                yield k, chunk.reshape(self.d + 1, n).T
-            else:
-                yield k, ca.reshape(chunk, n, self.d + 1)
+            yield k, self._interval(w, k)
+
+    def _interval(self, w, k: int):
+        n, m = self.n, self.n * (self.d + 1)
+        chunk = w[k * m: (k + 1) * m]
+        if isinstance(w, np.ndarray):
+            return chunk.reshape(self.d + 1, n).T
+        return ca.reshape(chunk, n, self.d + 1)
 
     def start(self, w):
         return w[0:self.n]
 
     def end(self, w):
-        for _, Z in self.intervals(w):
-            pass
-        return Z @ self.D
+        return self._interval(w, self.ntst - 1) @ self.D
 
     def residuals(self, w, T, p, f: ca.Function) -> list:
         """Collocation equations h y'(tau_j) = h T f(y(tau_j), p), per interval.

@@ -36,6 +36,7 @@ an accuracy indicator, and left out of the stability decision.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import weakref
 from dataclasses import dataclass, field
@@ -145,7 +146,7 @@ class Floquet:
     def ok(self) -> bool:
         return self.status is Status.OK
 
-    @property
+    @functools.cached_property
     def max_modulus(self) -> float | None:
         if not self.ok:
             return None
@@ -253,6 +254,7 @@ class _SegmentJacobian:
         sp = JR.sparsity_out(0)
         self.shape = (sp.size1(), sp.size2())
         self.rows, self.cols = np.asarray(sp.get_triplet()[0]), np.asarray(sp.get_triplet()[1])
+        self.flat = self.rows * self.shape[1] + self.cols      # in the dense array, row-major
         self.colind, self.row = np.asarray(sp.colind()), np.asarray(sp.row())
         self.E = np.asarray(ca.Function("E", [w], [ca.jacobian(mesh.end(w), w)])(
             np.zeros(mesh.nvar)).full())
@@ -262,7 +264,7 @@ class _SegmentJacobian:
         nz = self.fn(ws, T, p)[0]
         if self.shape[1] <= self.DENSE_MAX:
             J = np.zeros(self.shape)
-            J[self.rows, self.cols] = nz
+            J.ravel()[self.flat] = nz
             return J
         return csc_matrix((nz.copy(), self.row, self.colind), shape=self.shape)
 
