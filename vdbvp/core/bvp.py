@@ -16,6 +16,7 @@ its durations sum to the period and t = 0 falls wherever it falls.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -94,13 +95,29 @@ class SignatureProblem:
         raise SignatureError(f"no segment {label} in {self!r}")
 
 
+BVP_CACHE = 32          # DiscreteBVPs kept per system (each a few MB of CasADi graphs)
+
+
 def discretize(problem: SignatureProblem, settings: Collocation = Collocation(),
                meshes: list | None = None) -> "DiscreteBVP":
-    """Join a model and discretisation settings (uniform meshes unless given)."""
+    """Join a model and discretisation settings (uniform meshes unless given).
+
+    Equal problems on equal meshes share one DiscreteBVP (it is not changed once
+    built): a discovery builds the same few signatures over and over."""
     n = len(problem.system.states)
     if meshes is None:
         meshes = [SegmentMesh.uniform(n, settings.ntst, settings.ncol) for _ in problem.pieces]
-    return DiscreteBVP(problem, settings, meshes)
+    key = (tuple(problem.signature), problem.splits, problem.open_section, settings,
+           tuple((m.n, m.d, m.mesh.tobytes()) for m in meshes))
+    # per system as it is now: numeric() is rebuilt whenever the system changes
+    kept = problem.system.numeric().derived.setdefault("bvps", OrderedDict())
+    bvp = kept.pop(key, None)
+    if bvp is None:
+        bvp = DiscreteBVP(problem, settings, meshes)
+    kept[key] = bvp                                 # most recent last
+    if len(kept) > BVP_CACHE:
+        kept.popitem(last=False)
+    return bvp
 
 
 @dataclass
@@ -181,6 +198,7 @@ class DiscreteBVP:
                       for name, q in sysm.quadratures.items()}
         self._num = num
         self._solver = None
+        self.derived = {}          # built from this BVP alone (margins, outputs): shared
 
     # ---- symbolic views for conditions (expressions in w_sym, p_sym)
     def start_expr(self, i: int):
@@ -436,7 +454,14 @@ class _Joined:
 
     def __init__(self, a, t_cut: float, b, n: int):
         self.a, self.t_cut, self.b, self.n = a, t_cut, b, n
-        self.offset = np.asarray(a(t_cut))[n:]
+        self._offset = None
+
+    @property
+    def offset(self) -> np.ndarray:
+        """The first part's quadratures at the cut (on first use: most callers want states)."""
+        if self._offset is None:
+            self._offset = np.asarray(self.a(self.t_cut))[self.n:]
+        return self._offset
 
     def states(self, t: float) -> np.ndarray:
         return (self.a if t <= self.t_cut else self.b).states(t)
@@ -460,10 +485,18 @@ class _CollocationDense:
         self.mesh, self.quads, self.rhs = mesh, quads, rhs
         g, wts = np.polynomial.legendre.leggauss(mesh.d + 2)
         self.gx, self.gw = 0.5 * (g + 1), 0.5 * wts
-        # running integrals at the mesh points
-        self.cum = [np.zeros(len(quads))]
-        for k in range(mesh.ntst):
-            self.cum.append(self.cum[-1] + self._int(mesh.mesh[k], mesh.mesh[k + 1]))
+        self._cum = None
+
+    @property
+    def cum(self) -> list:
+        """Running integrals at the mesh points, on first use (margins and restarts need
+        only states)."""
+        if self._cum is None:
+            cum = [np.zeros(len(self.quads))]
+            for k in range(self.mesh.ntst):
+                cum.append(cum[-1] + self._int(self.mesh.mesh[k], self.mesh.mesh[k + 1]))
+            self._cum = cum
+        return self._cum
 
     def _int(self, a: float, b: float) -> np.ndarray:
         if not self.quads or b <= a:
