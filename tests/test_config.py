@@ -258,10 +258,10 @@ def test_lines_never_walk_the_expanded_tree(tmp_path):
     """A document with many shared aliases: lines come from the node tree, on demand."""
     text = "problem: p\nbase: &b {x: 1}\n" + "".join(f"k{k}: *b\n" for k in range(2000))
     (tmp_path / "a.yaml").write_text(text)
-    t0 = time.perf_counter()
+    t0 = time.process_time()          # CPU: other jobs on the machine do not count
     doc = read_yaml(tmp_path / "a.yaml")
     assert doc.line(("k1999", "x")) == 2 and doc.line(("k1999",)) == 2002
-    assert time.perf_counter() - t0 < 1.0
+    assert time.process_time() - t0 < 1.0
 
 
 # ---------------------------------------------------------------- systems
