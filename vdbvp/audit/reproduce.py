@@ -119,7 +119,8 @@ def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS) -> dic
     """The run files ``names`` of ``problems`` into ``out/<stem>`` (a reproduction
     replaces the last), as one map of ``engine``: a task per panel of a panels file,
     one per other file, longest first (TASK_SECONDS); each file is written as its
-    tasks arrive. Returns the seconds of each file's tasks."""
+    tasks arrive. Returns the seconds of each file's tasks (for a panels file, with
+    the writing of its panels here)."""
     files = [problems / f"{name}.yaml" for name in names]
     missing = [f.name for f in files if not f.exists()]
     if missing:
