@@ -68,7 +68,7 @@ class ArclengthSystem:
         self._jac = ca.jacobian(g, u)
         self.G = ca.Function("G", [u, self.par], [g])
         self.JG = ca.Function("JG", [u, self.par], [self._jac])
-        self.JF = ca.Function("JF", [u], [ca.jacobian(F, u)])
+        self._JF = None                      # only the singular tangent needs it
         self._kernel = None
         self.lu = None
         self.lu_at = None                    # (u, t bytes) of the LU (u None: a Newton iterate)
@@ -77,6 +77,13 @@ class ArclengthSystem:
         self._e = np.zeros(N)
         self._e[-1] = 1.0
         self.cache = {}                      # per-corrector objects (an IPOPT solver)
+
+    @property
+    def JF(self) -> ca.Function:
+        """dF/du (built on first use: ~10 ms of ca.jacobian per manifold)."""
+        if self._JF is None:
+            self._JF = ca.Function("JF", [self.u], [ca.jacobian(self.manifold.F, self.u)])
+        return self._JF
 
     @property
     def kernel(self) -> Kernel:
