@@ -24,7 +24,9 @@ or by name (``corrector("newton")``).
 from __future__ import annotations
 
 import abc
+import hashlib
 import math
+from collections import OrderedDict
 
 import casadi as ca
 import numpy as np
@@ -62,12 +64,10 @@ class ArclengthSystem:
                              f"{F.numel()} equations in {N} unknowns")
         self.N, self.manifold, self.native = N, manifold, native
         self.weights = np.ones(N) if manifold.weights is None else np.asarray(manifold.weights)
-        up, tp = ca.SX.sym("u_pred", N), ca.SX.sym("t", N)
-        g = ca.vertcat(F, ca.dot(tp * ca.DM(self.weights), u - up))
-        self.u, self.par, self.g = u, ca.vertcat(up, tp), g
-        self._jac = ca.jacobian(g, u)
-        self.G = ca.Function("G", [u, self.par], [g])
-        self.JG = ca.Function("JG", [u, self.par], [self._jac])
+        # u and F may be an equal earlier manifold's: the symbols of g and its Jacobian
+        self.u, self._F, self.par, self.g, self._jac = _arclength_symbols(u, F, self.weights)
+        self.G = ca.Function("G", [self.u, self.par], [self.g])
+        self.JG = ca.Function("JG", [self.u, self.par], [self._jac])
         self._JF = None                      # only the singular tangent needs it
         self._kernel = None
         self.lu = None
@@ -82,7 +82,7 @@ class ArclengthSystem:
     def JF(self) -> ca.Function:
         """dF/du (built on first use: ~10 ms of ca.jacobian per manifold)."""
         if self._JF is None:
-            self._JF = ca.Function("JF", [self.u], [ca.jacobian(self.manifold.F, self.u)])
+            self._JF = ca.Function("JF", [self.u], [ca.jacobian(self._F, self.u)])
         return self._JF
 
     @property
@@ -188,6 +188,29 @@ class ArclengthSystem:
         if not math.isfinite(norm) or norm == 0:
             raise CorrectorError("tangent: the Jacobian is singular here")
         return t / norm
+
+
+SHARED_SYSTEMS = 16          # arclength systems kept for equal manifolds
+_SHARED: OrderedDict = OrderedDict()
+
+
+def _arclength_symbols(u, F, weights: np.ndarray) -> tuple:
+    """(u, F, par, g, dg/du) of G = [F; t.W(u - u_pred)]. The Jacobian costs ~60 ms
+    (its arclength row is dense), and a discovery continues the same problem many
+    times: a manifold whose F has the same algorithm (CasADi's serialisation of it,
+    constants included) and the same weights takes the symbols made for the first."""
+    key = hashlib.sha256(ca.Function("F", [u], [F]).serialize().encode()
+                         + np.asarray(weights, float).tobytes()).digest()
+    hit = _SHARED.pop(key, None)
+    if hit is None:
+        N = u.numel()
+        up, tp = ca.SX.sym("u_pred", N), ca.SX.sym("t", N)
+        g = ca.vertcat(F, ca.dot(tp * ca.DM(weights), u - up))
+        hit = (u, F, ca.vertcat(up, tp), g, ca.jacobian(g, u))
+    _SHARED[key] = hit                      # most recent last
+    if len(_SHARED) > SHARED_SYSTEMS:
+        _SHARED.popitem(last=False)
+    return hit
 
 
 class Corrector(abc.ABC):
