@@ -311,7 +311,7 @@ def saltation_matrix(G_y, grad_h, f_prev, f_next) -> tuple[np.ndarray, float]:
     G_y, grad_h = np.asarray(G_y, float), _vec(grad_h)
     f_prev, f_next = _vec(f_prev), _vec(f_next)
     denom = float(grad_h @ f_prev)
-    scale = np.linalg.norm(grad_h) * np.linalg.norm(f_prev)
+    scale = math.sqrt(grad_h @ grad_h) * math.sqrt(f_prev @ f_prev)    # np.linalg.norm's sums
     if not abs(denom) > TRANSVERSALITY_TOL * scale:
         raise MonodromyError(f"grad h . f = {denom:.3g} (|grad h| |f| = {scale:.3g}): the "
                              "event is reached tangentially (grazing), its saltation matrix "
@@ -540,7 +540,9 @@ def multipliers(mono: Monodromy, tol: float = STABILITY_TOL) -> Floquet:
 
 def _phase_removed(mono: Monodromy):
     k, M = mono.phase_index, mono.matrix
-    dev = float(np.max(np.abs(M[k] - np.eye(len(M))[k])))
+    row = M[k].copy()
+    row[k] -= 1.0                                  # M[k] - e_k
+    dev = float(np.max(np.abs(row)))
     if dev > PHASE_ROW_TOL:
         raise MonodromyError(f"the row of the periodic state {mono.state_names[k]!r} in the "
                              f"monodromy matrix is off e_k by {dev:.3g}: the phase does not "
