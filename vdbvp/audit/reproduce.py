@@ -39,10 +39,11 @@ def _one(path):
 # the paper's figures: the run files the claims read (the other files in problems/ are
 # the toolkit's own examples, run by the tests)
 PAPER_RUNS = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "fig10")
-# seconds of one task (a panel, or the whole file) measured with --workers 2: the tasks
-# go to the engine longest first, so that the workers finish together
-TASK_SECONDS = {"fig5": 56, "fig3": 53, "fig7": 34, "fig6": 28, "fig10": 27, "fig8": 9.5,
-                "fig4": 7.5, "fig9": 6.2, "fig2": 1.5}
+# seconds of one task (a panel, or the whole file) measured with --workers 2
+# (2026-12-13, docs/reproduction.md): the tasks go to the engine longest first, so that
+# the workers finish together; only the order matters
+TASK_SECONDS = {"fig5": 26, "fig3": 22, "fig10": 19, "fig7": 17, "fig6": 14.5, "fig4": 6.9,
+                "fig8": 6.8, "fig9": 5.7, "fig2": 1.5}
 
 
 def _task(item):
