@@ -3,6 +3,7 @@ separate processes (``python -m distributed.cli.dask_scheduler`` / ``dask_worker
 as ``dask scheduler`` / ``dask worker`` would), a sweep run on it by the command
 line and compared with the serial run, a worker killed in the middle of a task,
 and the engine's own contract (order, errors, an unreachable scheduler)."""
+import contextlib
 import json
 import os
 import re
@@ -29,10 +30,15 @@ def _spawn(*args, log):
 
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
-    """(scheduler address, worker pids by address) of a one-worker cluster (the worker
-    under a nanny, which starts a new worker process if it dies)."""
+    """The scheduler address of a one-worker cluster (the worker under a nanny, which
+    starts a new worker process if it dies)."""
+    with _cluster(tmp_path_factory.mktemp("cluster"), nthreads=1) as address:
+        yield address
+
+
+@contextlib.contextmanager
+def _cluster(d, nthreads: int):
     from distributed import Client
-    d = tmp_path_factory.mktemp("cluster")
     log = open(d / "cluster.log", "w")
     sched = _spawn("distributed.cli.dask_scheduler", "--scheduler-file", d / "s.json",
                    "--host", "127.0.0.1", "--port", "0", "--no-dashboard", log=log)
@@ -45,7 +51,7 @@ def cluster(tmp_path_factory):
         time.sleep(0.2)
         address = json.loads((d / "s.json").read_text())["address"]
         procs.append(_spawn("distributed.cli.dask_worker", address, "--nworkers", "1",
-                            "--nthreads", "1", "--no-dashboard", "--local-directory", d,
+                            "--nthreads", str(nthreads), "--no-dashboard", "--local-directory", d,
                             log=log))
         with Client(address, timeout=30) as c:
             c.wait_for_workers(1, timeout=60)
@@ -180,3 +186,14 @@ def test_bad_engine_options(capsys, mini_file, args, needle):
     err = capsys.readouterr().err
     assert code == 2 and needle in err and err.count("\n") == 1, err
     assert not (mini_file.parent / "x").exists()
+
+
+@pytest.mark.slow
+def test_a_worker_with_two_threads_is_refused_before_any_task(tmp_path, mini_sweep):
+    """Tasks share buffers within a process: a two-thread worker could run two on them
+    at once. One line naming the worker and the fix, exit 2, nothing run."""
+    f, _ = mini_sweep
+    with _cluster(tmp_path, nthreads=2) as address:
+        r = vdbvp_cli("run", f, "--out", tmp_path / "out", "--quiet", "--scheduler", address)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "has 2 threads" in r.stderr and "--nthreads 1" in r.stderr

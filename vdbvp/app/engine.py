@@ -139,6 +139,7 @@ class DaskEngine(Engine):
         if not items:
             return []
         client = self._ensure()
+        _one_thread_workers(client)
         token = uuid.uuid4().hex[:10]
         futures = []
         try:
@@ -191,6 +192,16 @@ class DaskEngine(Engine):
                     thing.close(timeout=timeout)
                 except Exception:   # closing after the processes were killed may time out
                     pass
+
+
+def _one_thread_workers(client) -> None:
+    """Tasks keep per-process buffers (compiled functions, shared BVPs, Floquet's
+    Jacobians): a worker with two threads would run two tasks on them at once."""
+    for addr, w in client.scheduler_info().get("workers", {}).items():
+        if w.get("nthreads", 1) > 1:
+            raise EngineError(f"the Dask worker {addr} has {w['nthreads']} threads; vdbvp's "
+                              "tasks share buffers within a process: start workers with "
+                              "--nthreads 1 (more of them with --nworkers N)")
 
 
 def _connect(address: str):
