@@ -316,15 +316,11 @@ def _node_table(bvp: DiscreteBVP, W: np.ndarray, i: int):
     """Physical times (points x nodes) and states (points x nodes x n) of piece i: the
     nodes of :meth:`SegmentMesh.node_values`, for all points at once."""
     m, o = bvp.meshes[i], bvp.offsets[i]
-    n, d = m.n, m.d
-    tau = np.append((m.mesh[:-1, None] + m.h[:, None] * m.c).ravel(), 1.0)
-    chunks = W[:, o: o + m.nvar].reshape(len(W), m.ntst * (d + 1), n)
-    last = chunks[:, -(d + 1):, :]
-    ends = np.array([c.T @ m.D for c in last]).reshape(len(W), 1, n)
-    dur = np.array([[w[oo + mm.nvar] for oo, mm in zip(bvp.offsets, bvp.meshes)] for w in W])
+    tau, states = m.node_values_many(W[:, o: o + m.nvar])
+    dur = np.array([bvp.durations(w) for w in W])
     t0 = np.array([bvp.start_time(w) for w in W]) + np.sum(dur[:, :i], axis=1)
-    times = t0[:, None] + tau[None, :] * W[:, o + m.nvar][:, None]
-    return times.reshape(len(W), -1), np.concatenate([chunks, ends], axis=1)
+    times = t0[:, None] + tau[None, :] * dur[:, i][:, None]
+    return times.reshape(len(W), -1), states
 
 
 def load_solution(h5_path, branch: str, step: int, system=None,

@@ -150,13 +150,17 @@ class SegmentMesh:
     # ---- numeric helpers on a solved segment
     def node_values(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All nodes tau (interval starts, Gauss points, end) and states (rows)."""
-        taus, ys = [], []
-        for k, Z in self.intervals(np.asarray(w, float)):
-            taus.extend(self.mesh[k] + self.h[k] * self.c)
-            ys.extend(Z.T)
-        taus.append(1.0)
-        ys.append(self.end(np.asarray(w, float)))
-        return np.array(taus), np.array(ys)
+        taus, ys = self.node_values_many(np.asarray(w, float)[None, :])
+        return taus, ys[0]
+
+    def node_values_many(self, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``node_values`` of the rows of W (points x nvar) at once: (taus, states
+        points x nodes x n)."""
+        n, d = self.n, self.d
+        taus = np.append((self.mesh[:-1, None] + self.h[:, None] * self.c).ravel(), 1.0)
+        chunks = W.reshape(len(W), self.ntst * (d + 1), n)       # rows: nodes of intervals
+        ends = np.array([Z.T @ self.D for Z in chunks[:, -(d + 1):, :]]).reshape(len(W), 1, n)
+        return taus, np.concatenate([chunks, ends], axis=1)
 
     def polynomial(self, w: np.ndarray):
         """Callable tau -> state of the collocation polynomial (piecewise)."""
