@@ -27,6 +27,7 @@ accuracy the integrator can deliver.
 
 from __future__ import annotations
 
+import math
 import weakref
 from bisect import bisect_left
 from dataclasses import dataclass
@@ -374,14 +375,15 @@ class Simulator:
         y[self.k_phase] = 0.0
         mode, known, steps = None, None, []
         for _ in range(opt.transient_periods):
-            start = self.num.choose(self.system.initial_rules, y, self.p)
             segs, y_end, end = self.run_period(y, mode)
             y_end[self.k_phase] = 0.0
             steps.append(y_end - y)
             if np.max(np.abs(steps[-1])) <= opt.newton_tol:   # a stick phase forgets the past
                 return self._orbit(segs, "simulation", newton_iterations=0)
-            # Newton's first map, if it starts in the mode Newton's maps start in
-            known = (y, y_end, segs) if (mode or start) == start else None
+            # Newton's first map, if it started in the mode Newton's maps start in
+            newton_like = mode is None or mode == self.num.choose(self.system.initial_rules,
+                                                                  y, self.p)
+            known = (y, y_end, segs) if newton_like else None
             y, mode = y_end, end
         y, its, segs, info = self._newton(*(known or (y, None, None)),
                                           B=self._contraction(steps) if known else None)
@@ -466,30 +468,15 @@ class Simulator:
         """A Newton step on G = P(x) - x with ``B`` for dG/dx (None: from central
         differences), halved until |G| drops below ``factor`` times its value:
         (x, P(x), gain, B), x None if it never does (or a given B is singular)."""
-        m, given = len(x), B is not None
-        if not given:
-            J = np.empty((m, m))
-            for j in range(m):
-                h = 1e-7 * max(1.0, abs(x[j]))
-                e = np.zeros(m)
-                e[j] = h
-                J[:, j] = (P(x + e) - P(x - e)) / (2 * h)
-            B = J - np.eye(m)
-            # singular within the differences' rounding (eps |P| / h per entry)
-            if np.linalg.svd(B, compute_uv=False).min() <= 100 * EPS * max(
-                    1.0, np.max(np.abs(Px))) / (1e-7 * max(1.0, np.min(np.abs(x)))):
-                self._no_orbit("the period map's Jacobian has an eigenvalue 1 (no contraction)")
+        if B is None:
+            B = self._difference_model(P, x, Px)
         try:
             inv = np.linalg.inv(B)
+            gain = float(np.max(np.sum(np.abs(inv), axis=1)))
         except np.linalg.LinAlgError:
-            if given:
-                return None, None, 1.0, B
-            self._no_orbit("the period map's Jacobian has an eigenvalue 1 (no contraction)")
-        gain = float(np.max(np.sum(np.abs(inv), axis=1)))
-        if not np.isfinite(gain):
-            if given:
-                return None, None, 1.0, B
-            self._no_orbit("the period map's Jacobian is not finite")
+            gain = math.inf
+        if not np.isfinite(gain):            # a secant model only: differences were checked
+            return None, None, 1.0, B
         G = Px - x
         dx, r = inv @ G, np.max(np.abs(G))
         # backtrack: P is only piecewise smooth, a full step can leave the
@@ -501,6 +488,24 @@ class Simulator:
                 return xt, Pn, gain, B
             dx = 0.5 * dx
         return None, None, gain, B
+
+    def _difference_model(self, P, x, Px) -> np.ndarray:
+        """dG/dx = dP/dx - I by central differences; no orbit if it is not finite or
+        singular within the differences' rounding (eps |P| / h per entry)."""
+        m = len(x)
+        J = np.empty((m, m))
+        for j in range(m):
+            h = 1e-7 * max(1.0, abs(x[j]))
+            e = np.zeros(m)
+            e[j] = h
+            J[:, j] = (P(x + e) - P(x - e)) / (2 * h)
+        B = J - np.eye(m)
+        if not np.all(np.isfinite(B)):
+            self._no_orbit("the period map's Jacobian is not finite")
+        if np.linalg.svd(B, compute_uv=False).min() <= 100 * EPS * max(
+                1.0, np.max(np.abs(Px))) / (1e-7 * max(1.0, np.min(np.abs(x)))):
+            self._no_orbit("the period map's Jacobian has an eigenvalue 1 (no contraction)")
+        return B
 
     def _map_noise(self, P, x, Px) -> float:
         """Error of the period map at x: the difference from a finer integration."""
