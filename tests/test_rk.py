@@ -107,8 +107,8 @@ def test_van_der_pol_rejects_steps_and_is_still_accurate():
     """mu = 5 makes the controller reject steps; the state at the end agrees with
     scipy's DOP853 run at a much tighter tolerance."""
     method = _method("vdp_counted", 2, lambda z, p: [z[1], p[0] * (1 - z[0] ** 2) * z[1] - z[0]])
-    calls, fast = [], method.step
-    method.step = lambda *a: calls.append(a[2]) or fast(*a)
+    calls, fast, evaluate = [], method.step, method.step.evaluate
+    fast.evaluate = lambda: calls.append(float(fast.ins[2][0])) or evaluate()   # h of each try
     ts, zs, _ = _run(method, [2.0, 0.0], [5.0], 20.0, 1e-10, 1e-12)
     assert len(calls) > len(ts) - 1                      # some steps were rejected
     ref = DOP853(CASES["van der pol"][1], 0.0, np.array([2.0, 0.0]), np.inf, rtol=1e-13,

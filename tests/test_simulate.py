@@ -484,3 +484,43 @@ def test_chattering_fails_promptly():
     with pytest.raises(SimulationError, match=r"more than 1000 events in one period .*a = 1\.0"):
         periodic_orbit(s, {"a": 1.0})
     assert time.perf_counter() - t0 < 10
+
+
+# --------------------------------------------------------------------------
+# a run joining another: the rest of the period taken from it
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("orbit_type", ("E1", "E2", "E3", "E4", "E5"))
+def test_a_run_that_joins_an_orbit_ends_where_the_full_run_ends(orbit_type):
+    """run_period(join=...) stops integrating where the run enters a mode at the
+    time and state of the reference run (after a stick both forget their past);
+    its end state and quadratures are those of integrating the whole period, in
+    fewer steps. The perturbations are isolation's, v0 +- 1e-6."""
+    from vdbvp.core import rk
+    from vdbvp.core.simulate import Simulator, _Reference
+    steps = []
+    step = rk.Integration.step
+
+    def counted(self):
+        steps[-1] += 1
+        return step(self)
+    for eps, alpha, phi, _ in SAMPLE[orbit_type][:4]:
+        orb = sim(eps, alpha, phi)
+        s = Simulator(VDS, {"eps": eps, "alpha": alpha, "phi": phi})
+        last = orb.segments[-1]
+        ref = _Reference(orb.segments, np.asarray(last.states(last.t_end))[:s.n], last.mode)
+        y0 = np.array(orb.segments[0].states(0.0)[:s.n], float)
+        for dv in (1e-6, -1e-6):
+            y = y0 + [dv, 0.0]
+            rk.Integration.step = counted
+            try:
+                steps.append(0)
+                full = s.run_period(y)
+                steps.append(0)
+                joined = s.run_period(y, join=ref)
+            finally:
+                rk.Integration.step = step
+            assert np.abs(joined[1] - full[1]).max() < 1e-12
+            q_full, q_joined = (np.asarray(r[0][-1].dense(r[0][-1].t_end)) for r in (full, joined))
+            assert np.abs(q_joined - q_full).max() < 1e-10          # states and quadratures
+            assert [g.mode for g in joined[0]] == [g.mode for g in full[0]]
+            assert steps[-1] < steps[-2]

@@ -202,6 +202,10 @@ class FastFunction:
     def __call__(self, *args) -> list:
         for buf, a in zip(self.ins, args):
             buf[:] = a
+        return self.evaluate()
+
+    def evaluate(self) -> list:
+        """Evaluate on the input buffers as they are (``ins``, written by the caller)."""
         if self._eval():
             raise VdbvpError(f"{self.name}: evaluation failed")
         return self.outs

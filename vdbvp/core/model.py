@@ -545,6 +545,6 @@ class NumericSystem:
         (v ~ 1e-17 after v = 0), which must not pick a slip mode.
         """
         for rule in rules:
-            if not rule.guards or np.all(self.guard_values(rule, y, p) > tol):
+            if not rule.guards or (self.guard_values(rule, y, p) > tol).all():
                 return rule.mode
         return None

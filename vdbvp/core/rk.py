@@ -105,11 +105,13 @@ def _error_norm(z, z_new, err5, err3, h, tol):
 def _weights(x: float) -> list:
     """Weights of F_0..F_6 at the fraction x of the step: Hairer's dense output
     x, x(1-x), x^2(1-x), x^2(1-x)^2, ... (scipy's Horner scheme, expanded)."""
-    u, w, out = 1.0 - x, x, []
-    for i in range(7):
-        out.append(w)
-        w = w * (u if i % 2 == 0 else x)
-    return out
+    u = 1.0 - x
+    w1 = x * u                    # unrolled: the root finder's hot path
+    w2 = w1 * x
+    w3 = w2 * u
+    w4 = w3 * x
+    w5 = w4 * u
+    return [x, w1, w2, w3, w4, w5, w5 * x]
 
 
 @cache
@@ -159,6 +161,7 @@ class Dop853:
         self.m = substeps if self.k else 0
         self.rhs = FastFunction(f)
         self.step = FastFunction(step_function(f, events, self.m))
+        self.owner = None          # the Integration whose p and tol are in step's buffers
 
     def start(self, t0: float, z0, p, rtol: float, atol: float, max_step: float):
         return Integration(self, t0, z0, p, rtol, atol, max_step)
@@ -208,7 +211,7 @@ class Integration:
                 return TOO_SMALL
             t_new = t + h_abs
             h = t_new - t                         # the step actually made, rounded
-            z_new, err, F, G = self.method.step(self.z, self.p, h, self.tol)
+            z_new, err, F, G = self._step(h)
             err = float(err[0])
             if err < 1:
                 factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err ** EXPONENT)
@@ -221,6 +224,18 @@ class Integration:
         self._F = F.reshape(7, self.method.n).copy()    # the n x 7 buffer, column-major
         self.g = G.tolist()
         return None
+
+    def _step(self, h: float) -> list:
+        """The compiled step from (t, z) by h. The buffers of p and tol are written
+        only when another integration used the step since (they stay fixed here)."""
+        fn, method = self.method.step, self.method
+        if method.owner is not self:
+            fn.ins[1][:] = self.p
+            fn.ins[3][:] = self.tol
+            method.owner = self
+        fn.ins[0][:] = self.z
+        fn.ins[2][0] = h
+        return fn.evaluate()
 
     def dense(self) -> Dense:
         return Dense(self.t_old, self.t, self.z_old, self.z, self._F)

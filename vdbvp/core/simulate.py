@@ -30,14 +30,14 @@ from __future__ import annotations
 import math
 import weakref
 from bisect import bisect_left
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 
-from ..errors import ModelError, SimulationError
+from ..errors import ModelError, SimulationError, VdbvpError
 from .model import HybridSystem
 from .orbit import ISOLATION_TOL, Orbit, Segment, not_isolated
 from .pyfun import python_function
@@ -62,6 +62,11 @@ class SimOptions:
     max_steps_per_mode: int = 100_000
     event_tol: float = 1e-12       # |event| (and its Lie derivatives) below this counts as zero
     time_tol: float = 1e-13        # segments shorter than this are the zero-length ones
+
+    def __post_init__(self):
+        if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
+            raise VdbvpError(f"SimOptions: substeps = {self.substeps!r} must be an integer in "
+                             "[1, 1000] (events are only seen at sub-steps)")
 
 
 # Lie derivatives (d/dt and d2/dt2 of an event along a mode's field), compiled
@@ -167,6 +172,25 @@ class _Watch:
     def feed(self, ts, vals, piece):
         """Bracket (a, b) of the first firing among new samples (times and their
         ``val``), or None."""
+        if self.state == ARMED and max(vals) < 0 and not self._peak(vals):
+            # the common step: armed, inside, no maximum to test for a touch; the
+            # loop below would only move the history on
+            self.hist = (self.hist + list(zip(ts[-2:], vals[-2:])))[-2:]
+            return None
+        return self._feed(ts, vals, piece)
+
+    def _peak(self, vals) -> bool:
+        """Would ``_feed`` test a touch: a sample at least both its neighbours (the
+        history's last two first)?"""
+        seq = [v for _, v in self.hist] + vals
+        a, b = seq[0], seq[1]
+        for c in seq[2:]:              # a plain loop: this runs at every step
+            if b >= a and b >= c:
+                return True
+            a, b = b, c
+        return False
+
+    def _feed(self, ts, vals, piece):
         for t, v in zip(ts, vals):
             if self.state != ARMED:
                 if v < -self.tol:
@@ -280,6 +304,9 @@ class Simulator:
             # the mode (a brief stick exit, say) can start and end within one step
             sub = interp.times(m)
             hits = []
+            # the piece at t, straight from this step where t is in it (what the piece
+            # would pick too): the root finders' hot path
+            at = (lambda t, d=interp: d(t) if t > d.t_old else piece(t))  # noqa: E731
             for w in watches:
                 try:
                     br = w.feed(sub, w.vals(run.g, m), piece)
@@ -289,10 +316,10 @@ class Simulator:
                         f"at t = {t0:.15g}, but event {exc.event} left it at t = {exc.t:.15g} "
                         f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
                 if br is not None:
-                    hits.append((self._root(lambda t, w=w: w.g(piece(t)), *br), w.tr))
+                    hits.append((self._root(lambda t, w=w: w.g(at(t)), *br), w.tr))
             # the section: the phase (time itself if autonomous) reaching t_section
             if (run.z[k] if k is not None else run.t) >= t_section:
-                hits.append((self._root(lambda t: (piece(t)[k] if k is not None else t)
+                hits.append((self._root(lambda t: (at(t)[k] if k is not None else t)
                                         - t_section, t_old, run.t), None))
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
@@ -314,8 +341,14 @@ class Simulator:
         return brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
 
     # ---- one forcing period
-    def run_period(self, y0: np.ndarray, mode: str | None = None, t0: float = 0.0):
-        """Flow from phase t0 to t0 + period; returns (segments, y_end, mode_end)."""
+    def run_period(self, y0: np.ndarray, mode: str | None = None, t0: float = 0.0,
+                   join: "_Reference | None" = None):
+        """Flow from phase t0 to t0 + period; returns (segments, y_end, mode_end).
+
+        ``join``: a run of this simulator over the same period; where this run enters
+        a mode at the time and state at which that run is in the mode, it has the
+        same future (a stick or a sliding motion forgets where it came from), so the
+        rest is taken from that run instead of integrated again."""
         if self.k_phase is None:
             raise ModelError(f"{self.system.name} is autonomous: it has no forcing period; use "
                              "vdbvp.core.poincare for its section map")
@@ -352,6 +385,9 @@ class Simulator:
             # else: a zero-length segment (the orbit on a boundary) is dropped
             z = np.concatenate([y_new, z_hit[self.n:]])
             mode, t = nxt, t_hit
+            rest = join.rest(mode, t, z, self.n, opt.time_tol) if join and not resumed else None
+            if rest is not None:
+                return segs + rest, join.y_end.copy(), join.mode_end
         raise SimulationError(f"more than {opt.max_events_per_period} events in one period "
                               f"(chattering?) at {self._where()}; check the model's events "
                               "and guards")
@@ -373,9 +409,10 @@ class Simulator:
         opt = self.options
         y = np.zeros(self.n) if y0 is None else np.array(y0, float)
         y[self.k_phase] = 0.0
-        mode, known, steps = None, None, []
+        mode, known, steps, prev = None, None, [], None
         for _ in range(opt.transient_periods):
-            segs, y_end, end = self.run_period(y, mode)
+            segs, y_end, end = self.run_period(y, mode, join=prev)
+            prev = _Reference(segs, y_end.copy(), end)
             y_end[self.k_phase] = 0.0
             steps.append(y_end - y)
             if np.max(np.abs(steps[-1])) <= opt.newton_tol:   # a stick phase forgets the past
@@ -528,6 +565,43 @@ class Simulator:
         return Orbit(self.system, self.params, segs, self.period, method, info)
 
 
+JOIN_TOL = 1e-13          # states this close (relative) at one time are one trajectory
+
+
+@dataclass
+class _Reference:
+    """A run over one period that others may join (``Simulator.run_period``)."""
+
+    segments: list
+    y_end: np.ndarray
+    mode_end: str
+
+    def rest(self, mode: str, t: float, z: np.ndarray, n: int, time_tol: float):
+        """The segments from (t, z) on if this run is in ``mode`` at t with the same
+        states, its quadratures moved to continue z's; else None."""
+        for k, s in enumerate(self.segments):
+            if s.mode == mode and s.t_start - time_tol <= t < s.t_end:
+                zr = np.asarray(s.dense(t), float)
+                if np.max(np.abs(zr[:n] - z[:n])) > JOIN_TOL * max(1.0, np.max(np.abs(z[:n]))):
+                    return None
+                off = np.concatenate([np.zeros(n), z[n:] - zr[n:]])
+                first = replace(s, t_start=t, dense=_Offset(s.dense, off))
+                return [first] + [replace(r, dense=_Offset(r.dense, off))
+                                  for r in self.segments[k + 1:]]
+        return None
+
+
+class _Offset:
+    """A dense output with its quadratures moved by a constant."""
+
+    def __init__(self, dense, off):
+        self.dense, self.off = dense, off
+
+    def __call__(self, t):
+        z = self.dense(t)
+        return z + (self.off if np.ndim(z) == 1 else self.off[:, None])
+
+
 def _shifted(fn, t0):
     return lambda t: fn(t + t0)
 
@@ -569,10 +643,13 @@ def isolation(sim: Simulator, orbit: Orbit, h: float = 1e-6) -> float:
     free = [i for i in range(sim.n) if i != sim.k_phase]
     J = np.empty((len(free), len(free)))
     sides = []
+    last = orbit.segments[-1]
+    ref = _Reference(orbit.segments, np.asarray(last.states(last.t_end))[: sim.n], last.mode)
     for c, j in enumerate(free):
         e = np.zeros(sim.n)
         e[j] = h * max(1.0, abs(y0[j]))
-        G = [sim.run_period(y0 + s * e)[1][free] - (y0 + s * e)[free] for s in (1, -1)]
+        G = [sim.run_period(y0 + s * e, join=ref)[1][free] - (y0 + s * e)[free]
+             for s in (1, -1)]
         J[:, c] = (G[0] - G[1]) / (2 * e[j])
         sides += [np.max(np.abs(g)) / e[j] for g in G]
     return float(min(np.linalg.svd(J, compute_uv=False).min(), min(sides)))
