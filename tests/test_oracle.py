@@ -191,6 +191,24 @@ def test_stick_exits_match_arcsin(point):
             assert abs(d) < 1e-14
 
 
+def test_first_zero_against_closed_form_roots():
+    """The root search skips grid points by a bound on g''; it must still find the
+    first zero after a long positive stretch, a pair of roots closer than the grid
+    spacing (1 + cos t = delta: t = acos(delta - 1), 2.8e-3 apart), and take a touch
+    within ZERO_TOL for no zero."""
+    def quad_(r1, r2):
+        return lambda t: 0.5 * (t - r1) * (t - r2), lambda t: t - 0.5 * (r1 + r2)
+    g, dg = quad_(40.0, 40.5)
+    assert oracle._first_zero(g, dg, 1.0, 0.0, 60.0) == pytest.approx(40.0, abs=1e-12)
+    assert oracle._first_zero(g, dg, 1.0, 0.0, 60.0, cap=39.0) is None
+    delta = 1e-6
+    t1 = oracle._first_zero(lambda t: 1 + np.cos(t) - delta, lambda t: -np.sin(t), 1.0, 0.0, 10.0)
+    assert t1 == pytest.approx(np.arccos(delta - 1), abs=1e-10)
+    touch = oracle.ZERO_TOL / 2
+    assert oracle._first_zero(lambda t: 1 + np.cos(t) - touch, lambda t: -np.sin(t),
+                              1.0, 0.0, 5.0) is None
+
+
 # --------------------------------------------------------------------------
 # accuracy: redo the event chain in extended precision (x87 long double)
 # --------------------------------------------------------------------------

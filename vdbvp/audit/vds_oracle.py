@@ -14,6 +14,8 @@ exits, phases of zero length) are decided by the slope of h, see _mode_at_rest.
 gives the quantities whose zeros are the sliding bifurcations.
 Pure numpy/scipy; deliberately shares nothing with ``vdbvp``.
 """
+import math
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -23,7 +25,6 @@ TWO_PI = 2.0 * np.pi
 DT = 0.01                 # maximal grid spacing used to bracket roots
 DELTA = 1e-5              # a slip leaving v = 0 is searched from t0 + DELTA
 XTOL, RTOL = 1e-15, 4.0 * np.finfo(float).eps
-CHUNK = 1024              # grid points evaluated at a time
 REPEAT_TOL = 1e-13        # stick exits mod 2*pi considered equal
 ZERO_TOL = 1e-13          # |h| at an event below which the slope of h decides the mode
 SEAM_TOL = 1e-12          # an event this close to the end of a window ends the window
@@ -89,39 +90,114 @@ def displacement(mode, v0, t0, t, eps, alpha, phi):
 
 
 # --------------------------------------------------------------------------
+# scalar forms for root finding
+# --------------------------------------------------------------------------
+# Root finding evaluates the closed forms at one t at a time, ~10^5 times per grid;
+# math on floats is ~20x cheaper there than numpy on 0-d arrays. The values g below
+# repeat the numpy forms above operation for operation (and np.sin/np.cos round as
+# math.sin/math.cos), so they are the same floats. The slopes dg only bound g.
+class _Model:
+    """h_f, h_b, their slopes, and the searches that end a stick, at one (eps, alpha, phi)."""
+
+    def __init__(self, p):
+        eps, alpha, phi = p
+        sin, cos = math.sin, math.cos
+        self.hf = lambda t: sin(t) - eps * (1.0 + alpha * sin(t + phi))
+        self.hb = lambda t: sin(t) + eps * (1.0 + alpha * sin(t + phi))
+        self.dhf = lambda t: cos(t) + -1.0 * eps * alpha * cos(t + phi)   # as in _dh
+        self.dhb = lambda t: cos(t) + 1.0 * eps * alpha * cos(t + phi)
+        # |g''| of h_f, h_b and of a slip's velocity
+        self.curv = 1.0 + eps * abs(alpha)
+        # (g, dg, next mode): a stick ends where g = -h_f (forward) or g = h_b reaches 0
+        self.stick_searches = ((lambda t: -self.hf(t), lambda t: -self.dhf(t), "forward"),
+                               (self.hb, self.dhb, "backward"))
+
+
+@lru_cache(maxsize=16)
+def _model(p):
+    return _Model(p)
+
+
+def _slip_search(mode, v0, t0, p):
+    """(g, dg) of the slip (mode, v0, t0): g = s*v, s the sign of v in the slip."""
+    eps, alpha, phi = p
+    s, fe = _V_SIGN[mode], _FRICTION_SIGN[mode] * eps
+    c, k0 = v0 + math.cos(t0), math.cos(t0 + phi)          # as in velocity()
+    sin, cos = math.sin, math.cos
+
+    def g(t):
+        return s * ((c - cos(t)) + fe * ((t - t0) - alpha * (cos(t + phi) - k0)))
+
+    def dg(t):
+        return s * (sin(t) + fe * (1.0 + alpha * sin(t + phi)))
+    return g, dg
+
+
+# --------------------------------------------------------------------------
 # root finding
 # --------------------------------------------------------------------------
-def _first_zero(g, lo, hi):
+SAFE = 1e-9    # grid points are skipped only where g stays this far above dip
+
+
+def _skip(gj, dgj, thr, curv, h):
+    """How many grid points after t_j cannot have g <= thr, by
+    g(t_j + s) >= gj + dgj*s - curv*s^2/2 (curv >= |g''|)."""
+    d = gj - thr
+    if d <= 0.0:
+        return 0
+    r = math.sqrt(dgj * dgj + 2.0 * curv * d)
+    # the positive root of d + dgj*s - curv*s^2/2, in the form without cancellation
+    s = (dgj + r) / curv if dgj > 0.0 else 2.0 * d / (r - dgj)
+    return int(s / h)
+
+
+def _dip_zero(g, a, b):
+    """First zero of g in a grid-local dip [a, b] deeper than ZERO_TOL, else None."""
+    res = minimize_scalar(g, bounds=(a, b), method="bounded", options={"xatol": 1e-14})
+    if res.fun < -ZERO_TOL:                      # a touch within rounding is no zero
+        return float(brentq(g, a, res.x, xtol=XTOL, rtol=RTOL))
+    return None
+
+
+def _first_zero(g, dg, curv, lo, hi, cap=math.inf):
     """First zero of g in (lo, hi], given g(lo) > 0; None if g stays > 0.
 
-    Sign changes are bracketed on a grid of spacing <= DT.  |g''| <= 2 for
-    every function used here, so between grid points g can dip below its
-    sampled values by at most ~h^2/4; grid-local minima lower than that are
-    refined by a bounded minimisation, so a pair of close roots (touching
-    zero between two samples) is not missed; a touch no deeper than ZERO_TOL
-    (a tangency on a bifurcation curve, decided by rounding) is not a zero.
+    Sign changes are bracketed on a grid of spacing h <= DT. Between grid points g
+    can dip below its sampled values by at most curv*h^2/8 (curv >= |g''|, <= 2
+    here); grid-local minima below dip = h^2/2 are refined by a bounded
+    minimisation, so a pair of close roots (touching zero between two samples) is
+    not missed; a touch no deeper than ZERO_TOL (a tangency on a bifurcation curve,
+    decided by rounding) is not a zero.
+
+    The grid is walked from lo, skipping the points where the bound of _skip
+    (dg = g') keeps g above dip + SAFE: those can be neither a zero nor a dip, so
+    the result is that of the full grid. With `cap`, the walk stops two points
+    past cap: a zero found is the same, and None also means no zero up to cap.
     """
-    n = max(int(np.ceil((hi - lo) / DT)), 2)
+    n = max(int(math.ceil((hi - lo) / DT)), 2)
     h = (hi - lo) / n
     dip = 0.5 * h * h
-    for k0 in range(0, n, CHUNK):
-        idx = np.arange(max(k0 - 2, 0), min(k0 + CHUNK, n) + 1)  # 2-point overlap
-        ts = lo + h * idx
-        gs = g(ts)
-        if k0 == 0 and not gs[0] > 0:
-            raise RuntimeError(f"search start has wrong sign: g({lo!r}) = {gs[0]!r}")
-        neg = np.flatnonzero(gs <= 0)
-        stop = neg[0] if neg.size else len(ts)
-        j = np.arange(1, min(stop, len(ts) - 1))
-        dips = j[(gs[j] < dip) & (gs[j] <= gs[j - 1]) & (gs[j] <= gs[j + 1])]
-        for j in dips:                               # in time order
-            res = minimize_scalar(g, bounds=(ts[j - 1], ts[j + 1]), method="bounded",
-                                  options={"xatol": 1e-14})
-            if res.fun < -ZERO_TOL:                  # a touch within rounding is no zero
-                return float(brentq(g, ts[j - 1], res.x, xtol=XTOL, rtol=RTOL))
-        if neg.size:
-            i = neg[0]
-            return float(ts[i] if gs[i] == 0 else brentq(g, ts[i - 1], ts[i], xtol=XTOL, rtol=RTOL))
+    last = n if cap >= hi else min(n, max(int(math.ceil((cap - lo) / h)), 0) + 2)
+    j, gj, g_left = 0, g(lo + h * 0), math.inf   # g_left = inf: g(t_{j-1}) > dip
+    if not gj > 0:
+        raise RuntimeError(f"search start has wrong sign: g({lo!r}) = {gj!r}")
+    while j < last:
+        k = _skip(gj, dg(lo + h * j), dip + SAFE, curv, h)
+        if k > 0:
+            if j + k >= last:
+                return None
+            j, g_left = j + k + 1, math.inf
+            gj = g(lo + h * j)
+        else:
+            gn = g(lo + h * (j + 1))
+            if j >= 1 and gj < dip and gj <= g_left and gj <= gn:
+                t1 = _dip_zero(g, lo + h * (j - 1), lo + h * (j + 1))
+                if t1 is not None:
+                    return t1
+            j, g_left, gj = j + 1, gj, gn
+        if gj <= 0:
+            t = lo + h * j
+            return t if gj == 0 else float(brentq(g, lo + h * (j - 1), t, xtol=XTOL, rtol=RTOL))
     return None
 
 
@@ -129,26 +205,30 @@ def _mode_at_rest(t, p):
     """The mode that follows v = 0 at time t (eq. 12): forward slip if h_f > 0,
     backward if h_b < 0, else stick. Where |h| <= ZERO_TOL (an event on a
     bifurcation curve, where rounding decides the sign), its slope decides."""
-    hf, hb = float(h_f(t, *p)), float(h_b(t, *p))
-    if hf > ZERO_TOL or (hf >= -ZERO_TOL and _dh("f", t, *p) > 0):
+    m = _model(p)
+    hf, hb = m.hf(t), m.hb(t)
+    if hf > ZERO_TOL or (hf >= -ZERO_TOL and m.dhf(t) > 0):
         return "forward"
-    if hb < -ZERO_TOL or (hb <= ZERO_TOL and _dh("b", t, *p) < 0):
+    if hb < -ZERO_TOL or (hb <= ZERO_TOL and m.dhb(t) < 0):
         return "backward"
     return "stick"
 
 
-def _stick_end(t0, p):
-    """(end time, next mode) of a stick that starts at t0; (inf, None) if it never ends."""
+def _stick_end(t0, p, cap=math.inf):
+    """(end time, next mode) of a stick that starts at t0; (inf, None) if it never
+    ends (or, with cap, not up to cap)."""
     hi = t0 + TWO_PI + 0.1          # h_f and h_b are 2*pi periodic
-    ends = []
-    for g, nxt in ((lambda t: -h_f(t, *p), "forward"), (lambda t: h_b(t, *p), "backward")):
+    end = (math.inf, None)
+    m = _model(p)
+    for g, dg, nxt in m.stick_searches:
         # a stick that starts on h = 0 (moving away from it, see _mode_at_rest) is
         # searched from t0 + DELTA, so that rounding at t0 cannot end it at once
-        lo = t0 if float(g(t0)) > ZERO_TOL else t0 + DELTA
-        t1 = _first_zero(g, lo, hi)
+        lo = t0 if g(t0) > ZERO_TOL else t0 + DELTA
+        # the second search matters only up to the first one's end
+        t1 = _first_zero(g, dg, m.curv, lo, hi, min(cap, end[0]))
         if t1 is not None:
-            ends.append((t1, nxt))
-    return min(ends) if ends else (np.inf, None)
+            end = min(end, (t1, nxt))
+    return end
 
 
 def _short_slip_end(mode, g, t0, t1, p):
@@ -165,44 +245,46 @@ def _short_slip_end(mode, g, t0, t1, p):
     if -res.fun > 0:
         t_end = float(brentq(g, res.x, t1, xtol=XTOL, rtol=RTOL))
         return t_end, _mode_at_rest(t_end, p)
-    which = "f" if mode == "forward" else "b"
-    s = _V_SIGN[mode]
-    a = s * float((h_f if which == "f" else h_b)(t0, *p))
-    da = s * _dh(which, t0, *p)
+    m, s = _model(p), _V_SIGN[mode]
+    a, da = (s * m.hf(t0), s * m.dhf(t0)) if mode == "forward" else (s * m.hb(t0), s * m.dhb(t0))
     if a > 0 and da < 0:
         t_end = t0 - 2.0 * a / da
         return t_end, _mode_at_rest(t_end, p)
     return t0, "stick"
 
 
-def _phase_end(mode, v0, t0, p):
-    """(end time, next mode) of the phase (mode, v0, t0); (inf, None) if it never ends."""
+def _phase_end(mode, v0, t0, p, cap=math.inf):
+    """(end time, next mode) of the phase (mode, v0, t0); (inf, None) if it never
+    ends (or, with cap, not up to cap)."""
     eps, alpha, phi = p
     if mode == "stick":
-        return _stick_end(t0, p)
-    s = _V_SIGN[mode]
-    g = lambda t: s * velocity(mode, v0, t0, t, *p)   # noqa: E731
+        return _stick_end(t0, p, cap)
+    g, dg = _slip_search(mode, v0, t0, p)
     # |cos t0 - cos t| <= 2 and the friction drifts v back to 0 at rate >= eps on average
     hi = t0 + (abs(v0) + 2.0 + 2.0 * eps * alpha) / eps + 1.0
     # leaving v = 0 (stick exit or direct crossing) the start itself is a zero: skip it
     lo = t0 + DELTA if v0 == 0.0 else t0
-    if v0 == 0.0 and not float(g(lo)) > 0:
+    if v0 == 0.0 and not g(lo) > 0:
         return _short_slip_end(mode, g, t0, lo, p)
-    t1 = _first_zero(g, lo, hi)
+    t1 = _first_zero(g, dg, _model(p).curv, lo, hi, cap)
     if t1 is None:
+        if cap < hi:
+            return math.inf, None
         raise RuntimeError("slip does not end within its a-priori bound")
     return t1, _mode_at_rest(t1, p)
 
 
 def _trajectory(mode, v0, t0, t_end, p):
-    """Phases (mode, v_start, t_start, t_stop) from (mode, v0, t0) up to t_end.
+    """Phases (mode, v_start, t_start, t_stop) from (mode, v0, t0) up to t_end, and
+    the end of the last phase (inf if it does not end by t_end; it is not looked for
+    further).
 
     An event within SEAM_TOL of t_end is taken to be t_end itself (needed when
     t_end is a stick exit of a periodic orbit, computed once more).
     """
     segs = []
     while True:
-        t1, nxt = _phase_end(mode, v0, t0, p)
+        t1, nxt = _phase_end(mode, v0, t0, p, cap=t_end)
         if t1 >= t_end - SEAM_TOL:
             segs.append((mode, v0, t0, t_end))
             return segs, t1
@@ -215,33 +297,54 @@ def _start_mode(v0):
     return "forward" if v0 > 0 else "backward" if v0 < 0 else "stick"
 
 
+class _FromRest:
+    """The dynamics from rest at t = 0, followed until a stick exit repeats mod 2*pi;
+    `run` can be called again with more periods and continues where it stopped.
+
+    Times are kept reduced mod 2*pi (the forcing is 2*pi periodic) so that they
+    stay accurate; `k` counts the periods.
+    """
+
+    def __init__(self, p):
+        self.p, self.mode, self.t, self.k = p, "stick", 0.0, 0
+        self.exits = []                           # (k, tau, mode after exit)
+
+    def run(self, max_periods):
+        """(tau, mode) of the repeating exit, tau in [0, 2*pi); "rest" if the system
+        never leaves stick; None if no exit repeats within max_periods periods."""
+        while self.k < max_periods:
+            t1, nxt = _phase_end(self.mode, 0.0, self.t, self.p)
+            if nxt is None:
+                return "rest"
+            j = math.floor(t1 / TWO_PI)
+            self.k, t1 = self.k + j, t1 - j * TWO_PI
+            if self.mode == "stick":
+                found = self._repeat(t1, nxt)
+                if found is not None:
+                    return found
+                self.exits.append((self.k, t1, nxt))
+            self.mode, self.t = nxt, t1
+        return None
+
+    def _repeat(self, t1, nxt):
+        """The earlier exit that the exit (t1, nxt) repeats, or None."""
+        for k_old, tau_old, m_old in self.exits:
+            d = t1 - tau_old
+            if m_old == nxt and abs(np.remainder(d + np.pi, TWO_PI) - np.pi) < REPEAT_TOL:
+                periods = round(((self.k - k_old) * TWO_PI + d) / TWO_PI)
+                if periods != 1:
+                    raise NotImplementedError(f"periodic orbit of period {periods}*2pi")
+                return tau_old, m_old
+        return None
+
+
 def _periodic_stick_exit(p, max_periods):
     """Follow the dynamics from rest at t = 0 until a stick exit repeats mod 2*pi.
 
     Returns (tau, mode) of the exit in [0, 2*pi), "rest" if the system never
     leaves stick, or None if no exit repeats within ``max_periods`` periods.
-    Times are kept reduced mod 2*pi (the forcing is 2*pi periodic) so that
-    they stay accurate; `k` counts the periods.
     """
-    mode, t, k = "stick", 0.0, 0
-    exits = []                                    # (k, tau, mode after exit)
-    while k < max_periods:
-        t1, nxt = _phase_end(mode, 0.0, t, p)
-        if nxt is None:
-            return "rest"
-        j = np.floor(t1 / TWO_PI)
-        k, t1 = k + int(j), t1 - j * TWO_PI
-        if mode == "stick":
-            for k_old, tau_old, m_old in exits:
-                d = t1 - tau_old
-                if m_old == nxt and abs(np.remainder(d + np.pi, TWO_PI) - np.pi) < REPEAT_TOL:
-                    periods = round(((k - k_old) * TWO_PI + d) / TWO_PI)
-                    if periods != 1:
-                        raise NotImplementedError(f"periodic orbit of period {periods}*2pi")
-                    return tau_old, m_old
-            exits.append((k, t1, nxt))
-        mode, t = nxt, t1
-    return None
+    return _FromRest(p).run(max_periods)
 
 
 # --------------------------------------------------------------------------
@@ -284,12 +387,13 @@ def _window(p):
     few periods saves following a slowly contracting slip for MAX_PERIODS periods.
     Returns "rest" if the system never leaves stick.
     """
-    found = _periodic_stick_exit(p, QUICK_PERIODS)
+    rest = _FromRest(p)
+    found = rest.run(QUICK_PERIODS)
     if found is None:
         window = _stick_free_window(p)
         if window is not None:
             return window
-        found = _periodic_stick_exit(p, MAX_PERIODS)
+        found = rest.run(MAX_PERIODS)
         if found is None:
             raise RuntimeError(f"no periodic orbit found at {p} within {MAX_PERIODS} periods")
     if found == "rest":
