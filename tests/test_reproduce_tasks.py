@@ -70,9 +70,14 @@ def reproduced(tmp_path_factory):
     files, pb submitted first, then orb, then pa (unknown: last)."""
     d = tmp_path_factory.mktemp("reproduce")
     problems, engine = _problems(d / "problems"), ReversedEngine()
+    engine.written = []
+
+    def written(stem):           # what the early claims would find: the file complete
+        engine.written.append((stem, (d / "out" / stem / "run.json").is_file()))
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(reproduce, "TASK_SECONDS", {"pb": 2.0, "orb": 1.0})
-        times = reproduce.run_all(problems, d / "out", engine, names=("pa", "orb", "pb"))
+        times = reproduce.run_all(problems, d / "out", engine, names=("pa", "orb", "pb"),
+                                  written=written)
     return problems, d / "out", engine, times
 
 
@@ -136,3 +141,11 @@ def test_a_failed_task_leaves_every_unfinished_panels_run_failed(tmp_path):
         assert rec["status"] == "failed" and "boom" in rec["error"]
         assert {_json(out / name / k / "run.json")["status"] for k in alphas} == {"running"}
         assert not (out / name / ".vdbvp.lock").exists()          # the folders were closed
+
+
+def test_a_file_is_announced_written_once_after_its_last_task(reproduced):
+    """``written`` (the early claims' cue) comes once per file, after its last task
+    arrived and its run.json is on disk (the results come back last first: pa's two
+    panels, then orb, then pb)."""
+    _, _, engine, _ = reproduced
+    assert engine.written == [("pa", True), ("orb", True), ("pb", True)]

@@ -377,6 +377,9 @@ def fig9(out: Path, workers: int = 1) -> list:
 
 
 CLAIMS = (signatures, fig3, fig5, fig6, fig7, sec42, fig10, fig9)
+# the run outputs each reads: it can start once they are written
+READS = {signatures: ("fig2", "fig4"), fig3: ("fig3",), fig5: ("fig5",), fig6: ("fig6",),
+         fig7: ("fig7",), sec42: ("fig8",), fig10: ("fig10",), fig9: ("fig9", "fig8")}
 
 
 def all_claims(out: Path, workers: int = 1) -> list:

@@ -116,12 +116,13 @@ def _file_run(path: Path, out: Path, engine, stack):
     return _Panels(path, cfg, folder, engine)
 
 
-def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS) -> dict:
+def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS,
+            written=None) -> dict:
     """The run files ``names`` of ``problems`` into ``out/<stem>`` (a reproduction
     replaces the last), as one map of ``engine``: a task per panel of a panels file,
     one per other file, longest first (TASK_SECONDS); each file is written as its
-    tasks arrive. Returns the seconds of each file's tasks (for a panels file, with
-    the writing of its panels here)."""
+    tasks arrive, then ``written(stem)`` is called. Returns the seconds of each file's
+    tasks (for a panels file, with the writing of its panels here)."""
     files = [problems / f"{name}.yaml" for name in names]
     missing = [f.name for f in files if not f.exists()]
     if missing:
@@ -133,8 +134,16 @@ def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS) -> dic
                 runs.append(_file_run(f, out / f.stem, engine, stack))
             tasks = sorted(((r, k) for r in runs for k in range(len(r.items))),
                            key=lambda t: -TASK_SECONDS.get(t[0].stem, 0.0))
+            left = {r.stem: len(r.items) for r in runs}
+
+            def arrived(j, result):
+                r, k = tasks[j]
+                r.arrived(k, result)
+                left[r.stem] -= 1
+                if not left[r.stem] and written:
+                    written(r.stem)
             engine.map(_task, [r.items[k] for r, k in tasks], [r.names[k] for r, k in tasks],
-                       lambda j, result: tasks[j][0].arrived(tasks[j][1], result))
+                       arrived)
         except BaseException as exc:
             for r in runs:
                 r.stopped(exc)
@@ -145,14 +154,42 @@ def run_all(problems: Path, out: Path, engine, names: tuple = PAPER_RUNS) -> dic
 def claims(out: Path, workers: int = 1) -> list:
     """Every claim row; a figure whose outputs cannot be read gives one unchecked row
     that says why, and the other figures go on."""
-    rows = []
-    for fig in figures.CLAIMS:
-        try:
-            rows += fig(Path(out), workers)
-        except RunOutputError as e:
-            rows.append(Claim(f"{fig.__name__}: its run outputs", "-", "unreadable", "-",
-                              VsPaper.DIFFERS, VsCheck.NONE, "-", str(e)))
-    return rows
+    return [row for fig in figures.CLAIMS for row in _figure_claims(fig, out, workers)]
+
+
+def _figure_claims(fig, out: Path, workers: int) -> list:
+    try:
+        return fig(Path(out), workers)
+    except RunOutputError as e:
+        return [Claim(f"{fig.__name__}: its run outputs", "-", "unreadable", "-",
+                      VsPaper.DIFFERS, VsCheck.NONE, "-", str(e))]
+
+
+class _EarlyClaims:
+    """The claims of a figure computed here, in one process, as soon as the runs it
+    reads are written, while the workers go on with the others; ``rows()`` computes
+    the rest (with ``workers``) and gives them all in the order of figures.CLAIMS."""
+
+    def __init__(self, out: Path, workers: int):
+        self.out, self.workers, self.written, self.done = out, workers, set(), {}
+        self.seconds = 0.0
+
+    def written_run(self, stem: str) -> None:
+        self.written.add(stem)
+        for fig in figures.CLAIMS:
+            if fig not in self.done and set(figures.READS[fig]) <= self.written:
+                self._compute(fig, 1)
+
+    def _compute(self, fig, workers: int) -> None:
+        t = time.perf_counter()
+        self.done[fig] = _figure_claims(fig, self.out, workers)
+        self.seconds += time.perf_counter() - t
+
+    def rows(self) -> list:
+        for fig in figures.CLAIMS:
+            if fig not in self.done:
+                self._compute(fig, self.workers)
+        return [row for fig in figures.CLAIMS for row in self.done[fig]]
 
 
 def counts(rows: list) -> Counter:
@@ -189,7 +226,8 @@ def report(rows: list, times: dict, workers: int, machine: str) -> str:
                      f"{_cell(r.check)} ({_cell(r.tolerance)}) | {_cell(v)} |")
     lines += ["", f"Run times with {workers} worker(s) on {machine}:", ""]
     lines += [f"- {k}: {v:.1f} s" for k, v in sorted(times.items()) if not k.startswith("_")]
-    lines.append(f"- the claims and their checks: {times.get('_claims', float('nan')):.1f} s")
+    lines.append(f"- the claims and their checks (each started once its runs were written, "
+                 f"beside the runs still going): {times.get('_claims', float('nan')):.1f} s")
     lines.append(f"- total wall time: {times.get('_total', float('nan')):.1f} s")
     return "\n".join(lines) + "\n"
 
@@ -213,10 +251,10 @@ def reproduce(out: Path, workers: int, report_path: Path | None = None,
         raise VdbvpError(f"--out {out}: is a file, not a folder")
     t0 = time.perf_counter()
     from ..app.engine import SerialEngine
-    times = run_all(problems, Path(out), engine or SerialEngine())
-    t1 = time.perf_counter()
-    rows = claims(Path(out), workers)
-    times["_claims"] = time.perf_counter() - t1
+    early = _EarlyClaims(Path(out), workers)
+    times = run_all(problems, Path(out), engine or SerialEngine(), written=early.written_run)
+    rows = early.rows()
+    times["_claims"] = early.seconds
     times["_total"] = time.perf_counter() - t0
     text = report(rows, times, workers, machine())
     write_text(Path(out) / "reproduction.md", text)
