@@ -222,6 +222,17 @@ def _claims(out):
     return {c.claim: c for f in figures.CLAIMS for c in f(out, 1)}
 
 
+def test_each_figure_reads_only_the_runs_it_declares(synthetic, monkeypatch):
+    """reproduce starts a figure's claims once the runs of figures.READS are written:
+    a claim that read another run could find it missing or stale."""
+    reads, real = [], figures.read_run
+    monkeypatch.setattr(figures, "read_run", lambda path: reads.append(path.name) or real(path))
+    for fig in figures.CLAIMS:
+        reads.clear()
+        fig(synthetic, 1)
+        assert reads and set(reads) <= set(figures.READS[fig]), (fig.__name__, reads)
+
+
 # what the synthetic outputs must give against the paper (the rest is tiny-grid noise)
 SYNTHETIC_VS_PAPER = {
     "Fig. 2 signature (E4)": VsPaper.MATCHES,
