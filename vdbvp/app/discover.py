@@ -17,7 +17,10 @@
    round takes what they left uncrossed; so the result does not depend on the
    engine.
 3. Where a segment of a curve's orbit vanished, switch signature and go on
-   (inside the walk's task).
+   (inside the walk's task). A junction that lies on a curve the walk already
+   continued, in that curve's signature and condition, is not switched: it would
+   walk that curve again (found twice, it would be dropped). Curves dropped as
+   duplicates and switches skipped are counted in the record.
 4. Completeness, both ways: on a finer verification grid every type change
    must be crossed by a computed curve, and every curve must separate two
    different orbits (checked by simulating on both sides at sample points;
@@ -179,6 +182,7 @@ class Discovery:
     unclassified: list
     walks_tried: int
     separation: dict                                 # curve name -> Separation
+    duplicates: dict = field(default_factory=dict)   # {"dropped": n, "skipped": n}
 
     def record(self) -> dict:
         v = self.verify
@@ -188,12 +192,16 @@ class Discovery:
             "regions": [{"type": t, "cells": c, "x": x, "y": y}
                         for t, c, x, y in regions(v.xs, v.ys, v.types)],
             "areas": region_areas(v.xs, v.ys, v.types), "walks_tried": self.walks_tried,
+            "duplicates": self.duplicates,
             "failed_walks": [{"what": f.what, "where": f.where, "error": f.error}
                              for f in self.failures],
             "unexplained": [b.as_dict() for b in self.unexplained],
             "unclassified": [{"x": float(x), "y": float(y), "error": e}
                              for x, y, e in self.unclassified],
             "separation": {n: s.as_dict() for n, s in self.separation.items()}}
+
+
+ON_CURVE = 2e-3           # box units: a point this close to a curve lies on it
 
 
 class PlaneGeometry:
@@ -231,7 +239,7 @@ class PlaneGeometry:
         d_pts = np.hypot(ax, ay)
         return float(min(d_pts.min(), d_seg.min() if d_seg.size else np.inf))
 
-    def duplicate(self, new, curves, tol: float = 2e-3) -> bool:
+    def duplicate(self, new, curves, tol: float = ON_CURVE) -> bool:
         """Do most points of ``new`` lie on one curve already found?"""
         return any(np.mean([self.distance(a, b, c) < tol for a, b in zip(*new)]) > 0.5
                    for c in curves)
@@ -270,7 +278,8 @@ def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Disc
     unclassified = [(verify.xs[i], verify.ys[j], e) for (i, j), e in verify.errors.items()]
     unclassified += [(grid.xs[i], grid.ys[j], e) for (i, j), e in grid.errors.items()]
     return Discovery(grid, verify, state.curves, state.failures, missing, unclassified,
-                     state.tried, state.separation)
+                     state.tried, state.separation,
+                     {"dropped": state.dropped, "skipped": state.skipped})
 
 
 class _Walks:
@@ -374,6 +383,7 @@ class WalkResult:
     found: list                # the walk's curve, then its continuations (signature switch)
     failures: list
     tried: int
+    skipped: int = 0           # switches not continued: they would retrace a curve found
 
 
 @dataclass
@@ -388,18 +398,24 @@ class _State:
     used: set = field(default_factory=set)
     counters: dict = field(default_factory=dict)
     tried: int = 0
+    dropped: int = 0                                 # curves found again, not kept
+    skipped: int = 0                                 # switches the walks did not continue
 
     def take(self, res: WalkResult) -> None:
         """A walk's result: its curve unless found before, then its continuations."""
         self.tried += res.tried
         self.failures += res.failures
+        self.skipped += res.skipped
         if res.found and self.add(res.found[0]):
             first = self.curves[-1].name
             for f in res.found[1:]:
                 self.add(f, switched_from=first)
+        elif res.found:
+            self.dropped += len(res.found) - 1        # the continuations go with it
 
     def add(self, f: Found, switched_from: str | None = None) -> bool:
         if self.plane.duplicate(f.xy, self.xys):
+            self.dropped += 1
             return False                      # found twice: the first copy stays
         name = self._name(f.xy, PREFIX.get(f.data.kind, "c"))
         data = f.data.renamed(name, switched_from)
@@ -452,13 +468,31 @@ def walk_bracket(job: Walk) -> WalkResult:
                                     {plane.xn: float(sx), plane.yn: float(sy)}, str(exc)))
             continue
         found = [_found(curve, cfg, plane, drift)]
-        for nxt in switch_at_vanishing(curve, cfg.numerics):
+        skipped = []                  # junctions whose switch would retrace a curve
+        skip = _retraces(plane, curve, skipped)
+        for nxt in switch_at_vanishing(curve, cfg.numerics, skip=skip):
             if isinstance(nxt, Failure):
                 failures.append(nxt)
             else:
                 found.append(_found(nxt, cfg, plane, drift))
-        return WalkResult(found, failures, tried)
+        return WalkResult(found, failures, tried, len(skipped))
     return WalkResult([], failures, tried)
+
+
+def _retraces(plane: PlaneGeometry, curve: Curve, skipped: list):
+    """``skip`` for switch_at_vanishing: is the junction on a curve this walk continued
+    (``curve`` or a switch before), in the signature and condition the switch would
+    have? Then the switch would walk that curve again (one system has one curve through
+    a point; a curve of another system may cross it, as at the junction itself).
+    Skipped junctions are appended to ``skipped``."""
+    def skip(signature, condition, params, switched) -> bool:
+        x, y = params[plane.xn], params[plane.yn]
+        on = any(list(c.signature) == list(signature) and c.condition.name == condition.name
+                 and plane.distance(x, y, plane.xy(c)) < ON_CURVE for c in [curve, *switched])
+        if on:
+            skipped.append(params)
+        return on
+    return skip
 
 
 def _found(curve: Curve, cfg, plane: PlaneGeometry, drift) -> Found:

@@ -284,11 +284,15 @@ class Failure:
 
 
 def switch_at_vanishing(curve: Curve, numerics: Numerics = Numerics(), progress=None,
-                        drop_tol: float = 1e-6) -> list:
+                        drop_tol: float = 1e-6, skip=None) -> list:
     """Curves (or Failures) continuing ``curve`` past each end where a segment's
     duration vanished: restarted without that segment, the same condition
     re-indexed, the direction whose orbit stays admissible kept; their first
-    point is the codimension-two junction (C2)."""
+    point is the codimension-two junction (C2).
+
+    ``skip(signature, condition, params, switched)``, if given, is asked before each
+    switch with the system it would continue, the junction's parameters and the
+    curves switched so far; True leaves that end out (the caller accounts for it)."""
     cond, two = curve.condition, curve.continuation
     if two.problem.splits or cond.kind not in ("crossing_sliding", "switching_sliding",
                                                "zero_drift"):
@@ -304,6 +308,9 @@ def switch_at_vanishing(curve: Curve, numerics: Numerics = Numerics(), progress=
         if cond.segment is not None and cond.segment - 1 == d:
             continue                      # the condition's own segment vanished
         try:
+            if skip and skip(*_switched_system(curve, d), sol.params,
+                             [c for c in out if isinstance(c, Curve)]):
+                continue
             nxt = _switch(curve, sol, d, numerics, progress, drop_tol)
         except VdbvpError as exc:
             nxt = Failure("signature switch", sol.params, str(exc))
@@ -312,12 +319,19 @@ def switch_at_vanishing(curve: Curve, numerics: Numerics = Numerics(), progress=
     return out
 
 
-def _switch(curve: Curve, sol, d: int, numerics: Numerics, progress, drop_tol):
-    from .restart import restart_signature
-    cond, spec = curve.condition, curve.spec
+def _switched_system(curve: Curve, d: int) -> tuple:
+    """(signature, condition) of the switch where segment ``d`` (0-based) vanished."""
+    cond = curve.condition
     sig = [t for i, t in enumerate(curve.signature) if i != d]
     new = cond if cond.segment is None else cond.moved_to(
         cond.segment - 1 if d < cond.segment - 1 else cond.segment)
+    return sig, new
+
+
+def _switch(curve: Curve, sol, d: int, numerics: Numerics, progress, drop_tol):
+    from .restart import restart_signature
+    spec = curve.spec
+    sig, new = _switched_system(curve, d)
     start = restart_signature(sol, sig, drop_tol, numerics.collocation)
     where = start.params
     nxt = Continuation(start.bvp.problem, list(spec.plane), _fixed(where, spec.plane), [new],
