@@ -121,24 +121,19 @@ def test_vds_e6_collocation_converges_with_the_mesh():
     assert errs[1] < errs[0] / 20 and errs[1] < 1e-8
 
 
-@pytest.mark.parametrize("dense_max", [10**6, 0], ids=["dense", "sparse"])
-def test_vds_e6_segment_solves_dense_and_sparse(monkeypatch, dense_max):
-    """Both ways of solving a segment's collocation Jacobian give the closed form."""
+@pytest.mark.parametrize("ntst", [6, 80])
+def test_vds_e6_collocation_on_small_and_large_meshes(ntst):
+    """The segment transfers, condensed interval by interval, give the closed form on a
+    coarse mesh and on one of 960 unknowns per segment."""
     params = dict(eps=0.2, alpha=ALPHA, phi=PHI)
     mu, _ = _e6_closed_form(0.2, ALPHA, PHI)
-    monkeypatch.setattr(fq._SegmentJacobian, "DENSE_MAX", dense_max)
-    fq._CACHE.clear()                            # Jacobians are kept per system and mesh
     orbit = _sim(VDS, **params)
     bvp = discretize(SignatureProblem(VDS, orbit.signature),
-                     Collocation(ntst=6, ncol=5, adapt=False))
-    sol = bvp.solve(params, orbit)
-    fl = fq.floquet(sol)
+                     Collocation(ntst=ntst, ncol=5, adapt=False))
+    assert bvp.meshes[0].nvar == 2 * ntst * 6
+    fl = fq.floquet(bvp.solve(params, orbit))
     assert fl.status is fq.Status.OK, fl.message
     assert abs(fl.multipliers[0] - mu) < 1e-10
-    jac = fq._compiled(VDS).collocation_jacobian(bvp.meshes[0], bvp.problem.pieces[0][0].mode)
-    ws, T = bvp.segment_unknowns(np.asarray(sol.w), 0)
-    dense = isinstance(jac(ws, T, VDS.parameter_vector(params)), np.ndarray)
-    assert dense == (dense_max > 0)
 
 
 @pytest.mark.parametrize("eps, splits, want", [(0.6, (0,), 0.0), (0.2, (1,), None)],

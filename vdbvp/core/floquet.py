@@ -10,7 +10,8 @@ M = S_N Phi_N ... S_1 Phi_1. Two ways to get Phi_i:
   CasADi Jacobian of the mode's field, from any :class:`Orbit`;
 * ``collocation``: the implicit function theorem on a segment's collocation
   equations R(w) = 0 of a :class:`BVPSolution` (its start y(0) given, the rest
-  of w solved for), so Phi_i = d y(1)/d y(0) of the discrete problem itself.
+  of w solved for), so Phi_i = d y(1)/d y(0) of the discrete problem itself;
+  solved mesh interval by mesh interval (:class:`_Plan`).
 
 Saltation matrix. A perturbation xi of the state reaching the event h = 0 at
 time tau arrives at dtau = -(grad h . xi) / (grad h . f_prev), where it is
@@ -45,8 +46,6 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
-from scipy.sparse import csc_matrix
-from scipy.sparse.linalg import splu
 
 from ..errors import VdbvpError
 from .bvp import BVPSolution
@@ -96,8 +95,14 @@ class Monodromy:
         """M without the phase row and column (M itself without a periodic state)."""
         if self.phase_index is None:
             return self.matrix
-        keep = [i for i in range(len(self.state_names)) if i != self.phase_index]
-        return self.matrix[np.ix_(keep, keep)]
+        return self.matrix[_without(len(self.state_names), self.phase_index)]
+
+
+@functools.lru_cache(maxsize=None)
+def _without(n: int, k: int) -> tuple:
+    """np.ix_ of the indices but k, kept: building it costs more than the indexing."""
+    keep = [i for i in range(n) if i != k]
+    return np.ix_(keep, keep)
 
 
 class Status(enum.Enum):
@@ -183,7 +188,8 @@ class _Compiled:
     def __init__(self, system: HybridSystem):
         y, p = system.y, system.p
         n = y.numel()
-        self.n, self.p_sym, self._coll = n, p, {}
+        self.n, self.p_sym, self._blocks = n, p, {}
+        self._plans = weakref.WeakKeyDictionary()
         self.f = {m: _fast(ca.Function(f"f_{m}", [y, p], [rhs]))
                   for m, rhs in system.modes.items()}
         self.grad = {e: _fast(ca.Function(f"dh_{e}", [y, p], [ca.jacobian(h, y)]))
@@ -203,15 +209,23 @@ class _Compiled:
         g, G = self.reset[reset](y, p)
         return _vec(g), np.asarray(G, float).reshape(self.n, self.n, order="F")
 
-    def collocation_jacobian(self, mesh, mode: str) -> "_SegmentJacobian":
-        """dR/dw of a segment's collocation equations; kept per mesh, as meshes change
-        rarely along a branch."""
+    def interval_blocks(self, mesh, mode: str, label: str) -> ca.Function:
+        """:func:`_interval_blocks` of a mode on a mesh; kept per mesh, as meshes change
+        rarely along a branch (and several BVPs share a segment's)."""
         key = (mode, mesh.n, mesh.d, mesh.mesh.tobytes())
-        if key not in self._coll:
-            if len(self._coll) >= 64:
-                self._coll.pop(next(iter(self._coll)))
-            self._coll[key] = _SegmentJacobian(mesh, self.f_sym(mode), self.p_sym)
-        return self._coll[key]
+        if key not in self._blocks:
+            if len(self._blocks) >= 64:
+                self._blocks.pop(next(iter(self._blocks)))
+            self._blocks[key] = _interval_blocks(mesh, self.f_sym(mode), self.p_sym, label)
+        return self._blocks[key]
+
+    def plan(self, bvp) -> "_Plan":
+        """The collocation plan of a DiscreteBVP, kept while the BVP lives (a BVP is not
+        changed once built, and a branch uses a few)."""
+        plan = self._plans.get(bvp)
+        if plan is None:
+            plan = self._plans[bvp] = _Plan(self, bvp)
+        return plan
 
     def f_sym(self, mode: str) -> ca.Function:
         return self.f[mode].casadi
@@ -239,34 +253,158 @@ def _fast(fn: ca.Function):
     return fast
 
 
-class _SegmentJacobian:
-    """dR/dw of one segment's collocation equations on fixed buffers, and the constant
-    d y(1)/dw. Small segments are solved dense (a sparse factorisation's set-up
-    costs more than the solve there), large ones with SuperLU."""
+@dataclass(frozen=True)
+class _Piece:
+    """A piece of a signature problem as the collocation monodromy walks it."""
 
-    DENSE_MAX = 400                 # unknowns of a segment solved dense
+    mode: str
+    event: str | None              # None: an interior cut (no event)
+    reset: str | None
+    label: str
+    mesh: object
+    offset: int                    # of its unknowns in the BVP's w
+    span: tuple                    # its intervals' rows in the stacked blocks
+    jump_row: int | None           # its event's row of saltation data; None: _jump computes it
+    entry_rows: dict               # {(event, side): row} of its sliding entries
 
-    def __init__(self, mesh, f, p_sym):
-        w, T = ca.SX.sym("w", mesh.nvar), ca.SX.sym("T")
-        R = ca.vertcat(*mesh.residuals(w, T, p_sym, f))
-        JR = ca.Function("JR", [w, T, p_sym], [ca.jacobian(R, w)])
-        self.fn = compiled_function(JR)
-        sp = JR.sparsity_out(0)
-        self.shape = (sp.size1(), sp.size2())
-        self.rows, self.cols = np.asarray(sp.get_triplet()[0]), np.asarray(sp.get_triplet()[1])
-        self.flat = self.rows * self.shape[1] + self.cols      # in the dense array, row-major
-        self.colind, self.row = np.asarray(sp.colind()), np.asarray(sp.row())
-        self.E = np.asarray(ca.Function("E", [w], [ca.jacobian(mesh.end(w), w)])(
-            np.zeros(mesh.nvar)).full())
 
-    def __call__(self, ws, T, p):
-        """The Jacobian at (ws, T, p): a dense array, or CSC for a large segment."""
-        nz = self.fn(ws, T, p)[0]
-        if self.shape[1] <= self.DENSE_MAX:
-            J = np.zeros(self.shape)
-            J.ravel()[self.flat] = nz
-            return J
-        return csc_matrix((nz.copy(), self.row, self.colind), shape=self.shape)
+class _Plan:
+    """What the collocation monodromy of one DiscreteBVP needs at a point, from one
+    call of one function of (w, p): the collocation blocks of every mesh interval,
+    the saltation data of the events ending the pieces and of the sliding entries;
+    then one solve for all intervals and one call that multiplies their transfers
+    along each piece. (A point made a dozen small calls and a dense solve per
+    segment before: most of its time.)"""
+
+    def __init__(self, comp: "_Compiled", bvp):
+        n, w, p = comp.n, ca.SX.sym("w", bvp.nw), comp.p_sym
+        pieces = bvp.problem.pieces
+        blocks, salt, self.pieces = [], [], []
+        for i, ((trip, lab, split), mesh, o) in enumerate(zip(pieces, bvp.meshes, bvp.offsets)):
+            label, ws = f"{lab} ({trip.name})", w[o: o + mesh.nvar]
+            new = comp.interval_blocks(mesh, trip.mode, label)(ws, w[o + mesh.nvar], p)
+            event, reset = (None, None) if split else (trip.event, trip.reset)
+            nxt = pieces[(i + 1) % len(pieces)][0].mode
+            prev = None if pieces[i - 1][2] else pieces[i - 1][0].event
+            fused = event in comp.grad and reset in comp.reset and nxt in comp.f
+            entries = [(e, side) for e, sides in comp.sliding.get(trip.mode, {}).items()
+                       if e != prev for side in sides]         # as _sliding_entry asks them
+            rows = {key: len(salt) + fused + j for j, key in enumerate(entries)}
+            K0 = sum(pc.mesh.ntst for pc in self.pieces)
+            self.pieces.append(_Piece(trip.mode, event, reset, label, mesh, o,
+                                      (K0, K0 + mesh.ntst), len(salt) if fused else None, rows))
+            blocks.append(new)
+            if fused:
+                salt.append(_saltation_sx(*_event_fields(comp, trip.mode, event, reset, nxt,
+                                                         mesh.end(ws), p)))
+            salt += [_saltation_sx(ca.SX.eye(n), *_entry_fields(comp, trip.mode, e, side,
+                                                                ws[:n], p))
+                     for e, side in entries]
+        # one layout for the blocks of all pieces: they share the problem's ncol
+        stacked = ca.densify(ca.vertcat(*blocks).T)        # column-major out: rows of blocks
+        salt = ca.densify(ca.horzcat(ca.SX(n * n + 2, 0), *salt))
+        self.fn = compiled_function(ca.Function("monodromy_data", [w, p], [stacked, salt]))
+        m0 = bvp.meshes[0]
+        self.n, self.shape = n, (self.pieces[-1].span[1], n * m0.d, n * (m0.d + 1))
+        self.chain = _chain_function(self.pieces, n, self.shape)
+
+    def transfers(self, blocks: np.ndarray) -> list:
+        """Phi = d y(1)/d y(0) of each piece's collocation equations at fixed T, or the
+        MonodromyError of a singular one: one solve X_k = A_k^-1 B_k per interval."""
+        n, errors = self.n, {}
+        blocks = blocks.reshape(self.shape)
+        A, B = blocks[:, :, n:], blocks[:, :, :n]
+        try:
+            X = np.linalg.solve(A, B)
+        except np.linalg.LinAlgError:
+            X = np.full(B.shape, np.nan)              # find the singular pieces one by one
+            for i, pc in enumerate(self.pieces):
+                try:
+                    X[slice(*pc.span)] = np.linalg.solve(A[slice(*pc.span)], B[slice(*pc.span)])
+                except np.linalg.LinAlgError as err:
+                    errors[i] = MonodromyError(f"{pc.label}: the collocation Jacobian is "
+                                               f"singular ({err})")
+        phis = self.chain(X.ravel())[0].reshape(-1, n, n)
+        return [errors.get(i, phis[i]) for i in range(len(self.pieces))]
+
+
+def _chain_function(pieces: list, n: int, shape: tuple):
+    """Phi of every piece (rows of it) from the interval solutions X = A^-1 B (C order).
+
+    Interval k's collocation equations fix its Gauss values from its start y_k,
+    dX_k = -A_k^-1 B_k dy_k, and its end Z_k D starts the next interval, so
+    dy_(k+1) = (D_0 I - sum_c D_c X_k,c) dy_k: the product along the piece is the
+    implicit-function solve of the whole segment's equations.
+    """
+    K, r, _ = shape                                       # r = n ncol rows per interval
+    X, phis = ca.SX.sym("X", K * r * n), []
+    for pc in pieces:
+        D, Phi = pc.mesh.D, ca.SX.eye(n)
+        Dg = ca.sparsify(ca.DM(np.kron(D[None, 1:], np.eye(n))))     # sum_c D_c (.)_c
+        for k in range(*pc.span):
+            Xk = ca.reshape(X[k * r * n: (k + 1) * r * n], n, r).T
+            Phi = ca.mtimes(float(D[0]) * ca.SX.eye(n) - ca.mtimes(Dg, Xk), Phi)
+        phis.append(ca.vec(Phi.T))
+    return compiled_function(ca.Function("transfers", [X], [ca.densify(ca.vertcat(*phis))]))
+
+
+def _interval_blocks(mesh, f: ca.Function, p, label: str) -> ca.Function:
+    """(ws, T, p) -> [B_k | A_k] = d R_k / d [y_k, X_k] of every interval's collocation
+    equations R_k (y_k its start, X_k its Gauss values), stacked: ntst nd x n(d + 1).
+
+    Condensing needs the layout of SegmentMesh.residuals: R_k involves interval k's
+    unknowns only, and the continuity rows read y_(k+1) - Z_k D. Checked once per
+    mesh, as another layout would give wrong multipliers rather than an error.
+    """
+    n, d, K = mesh.n, mesh.d, mesh.ntst
+    m, r = n * (d + 1), n * d
+    ws, T = ca.SX.sym("w", mesh.nvar), ca.SX.sym("T")
+    JR = ca.jacobian(ca.vertcat(*mesh.residuals(ws, T, p, f)), ws)
+    if JR.shape != (mesh.nvar - n, mesh.nvar):
+        raise MonodromyError(f"{label}: {JR.shape[0]} collocation equations for "
+                             f"{mesh.nvar - n} free unknowns")
+    colloc = [k * m + j for k in range(K) for j in range(r)]
+    rows, cols = JR[colloc, :].sparsity().get_triplet()
+    link = np.hstack([-np.kron(mesh.D[None, :], np.eye(n)), np.eye(n)])
+    want = np.zeros(((K - 1) * n, mesh.nvar))
+    for k in range(1, K):
+        want[(k - 1) * n: k * n, (k - 1) * m: k * m + n] = link
+    cont = JR[[k * m - n + i for k in range(1, K) for i in range(n)], :]
+    if not (all(i // r == c // m for i, c in zip(rows, cols))
+            and np.array_equal(_constant(cont), want)):
+        raise MonodromyError(f"{label}: the collocation equations are not laid out "
+                             "interval by interval as the monodromy expects")
+    blocks = ca.vertcat(*[JR[k * m: k * m + r, k * m: (k + 1) * m] for k in range(K)])
+    return ca.Function("blocks", [ws, T, p], [ca.densify(blocks)])
+
+
+def _constant(x: ca.SX):
+    """The value of an SX without symbols; None if it has some."""
+    try:
+        return np.asarray(ca.evalf(ca.densify(x)), float).reshape(x.shape)
+    except RuntimeError:
+        return None
+
+
+def _event_fields(comp: "_Compiled", mode, event, reset, next_mode, y_end, p) -> tuple:
+    """(G_y, grad h, f_prev, f_next) of an event at y_end, symbolic."""
+    y_plus, G = comp.reset[reset].casadi(y_end, p)
+    return (G, comp.grad[event].casadi(y_end, p), comp.f_sym(mode)(y_end, p),
+            comp.f_sym(next_mode)(y_plus, p))
+
+
+def _entry_fields(comp: "_Compiled", mode, event, side, y0, p) -> tuple:
+    """(grad h, f_side, f_slide) of the return from ``side`` onto sliding ``mode``'s surface."""
+    return (comp.grad[event].casadi(y0, p), comp.f_sym(side)(y0, p), comp.f_sym(mode)(y0, p))
+
+
+def _saltation_sx(G, grad, f_prev, f_next):
+    """[S row by row, grad h . f_prev, |grad h| |f_prev|]: saltation_matrix, symbolic."""
+    grad = ca.vec(grad)
+    denom = ca.dot(grad, f_prev)
+    scale = ca.sqrt(ca.dot(grad, grad)) * ca.sqrt(ca.dot(f_prev, f_prev))
+    S = G + ca.mtimes(f_next - ca.mtimes(G, f_prev), grad.T) / denom
+    return ca.vertcat(ca.vec(S.T), denom, scale)
 
 
 def _sliding_surfaces(system: HybridSystem) -> dict:
@@ -344,6 +482,24 @@ def _jump(system, comp, p, i, mode, event, reset, y_end, next_mode, label) -> Ju
     return Jump(i, event, reset, denom, S)
 
 
+def _planned(data: np.ndarray, n: int) -> tuple | None:
+    """(S, grad h . f_prev) from a row of a plan's saltation data; None where the row
+    says grazing: the numeric path then decides, and words the error as it always has."""
+    denom = float(data[n * n])
+    if not abs(denom) > TRANSVERSALITY_TOL * float(data[n * n + 1]):
+        return None
+    return data[:n * n].reshape(n, n).copy(), denom
+
+
+def _planned_jump(system, comp, p, i, pc: _Piece, ws, data, next_mode) -> Jump:
+    """The Jump ending piece ``pc`` from its row of saltation data, or by _jump."""
+    known = _planned(data, comp.n)
+    if known is None:
+        return _jump(system, comp, p, i, pc.mode, pc.event, pc.reset, _vec(pc.mesh.end(ws)),
+                     next_mode, pc.label)
+    return Jump(i, pc.event, pc.reset, known[1], known[0])
+
+
 # ---------------------------------------------------------- segment transfers
 def _flow_transfer(comp: _Compiled, mode: str, y0, T: float, p, label: str) -> np.ndarray:
     """Phi = dy(T)/dy(0) of one mode, by the variational equations (DOP853)."""
@@ -359,30 +515,6 @@ def _flow_transfer(comp: _Compiled, mode: str, y0, T: float, p, label: str) -> n
     return sol.y[n:, -1].reshape(n, n, order="F")
 
 
-def _collocation_transfer(comp: _Compiled, mesh, mode: str, ws, T: float, p,
-                          label: str) -> np.ndarray:
-    """Phi = d y(1)/d y(0) of a segment's collocation equations R(w) = 0 at fixed T.
-
-    y(0) is the first n unknowns; R fixes the others (implicit function
-    theorem: dw_rest = -R_rest^-1 R_0 dy0), and y(1) is linear in w.
-    """
-    n = mesh.n
-    jac = comp.collocation_jacobian(mesh, mode)
-    if jac.shape != (mesh.nvar - n, mesh.nvar):
-        raise MonodromyError(f"{label}: {jac.shape[0]} collocation equations for "
-                             f"{mesh.nvar - n} free unknowns")
-    JR = jac(ws, T, p)
-    try:
-        if isinstance(JR, np.ndarray):
-            X = -np.linalg.solve(JR[:, n:], JR[:, :n])
-        else:
-            X = -splu(JR[:, n:]).solve(JR[:, :n].toarray())
-    except (RuntimeError, np.linalg.LinAlgError) as err:
-        raise MonodromyError(f"{label}: the collocation Jacobian is singular ({err})") from None
-    E = jac.E
-    return E[:, :n] + E[:, n:] @ X
-
-
 # ------------------------------------------------------------------ monodromy
 @dataclass(frozen=True)
 class _Leg:
@@ -392,9 +524,13 @@ class _Leg:
     event: str | None
     reset: str | None
     y0: np.ndarray
-    y1: np.ndarray
+    y1: np.ndarray | None              # None: ``jump`` does without it
     label: str
     transfer: Callable[[], np.ndarray]
+    jump: Callable[[int, str], Jump] | None = None     # (i, next mode); None: by _jump
+    # (S, denom) of a sliding entry (event, side) where a plan has it; None (or no
+    # callable): _sliding_entry computes it
+    entry: Callable[[str, str], tuple | None] | None = None
 
 
 def monodromy(source, method: str | None = None) -> Monodromy:
@@ -412,16 +548,18 @@ def monodromy(source, method: str | None = None) -> Monodromy:
             raise MonodromyError("collocation multipliers need the BVPSolution of the orbit "
                                  "(an orbit by simulation has none); use method='variational'")
         system, p = sol.bvp.system, np.asarray(sol.p, float)
-        legs = _legs_collocation(sol, _compiled(system), p)
+        comp = _compiled(system)
+        legs = _legs_collocation(sol, comp, p)
     elif method == "variational":
         orbit = source.to_orbit(anchored=False) if isinstance(source, BVPSolution) else source
         system = orbit.system
         p = system.parameter_vector(orbit.params)
-        legs = _legs_variational(orbit, _compiled(system), p)
+        comp = _compiled(system)
+        legs = _legs_variational(orbit, comp, p)
     else:
         raise MonodromyError(f"unknown monodromy method {method!r}; use 'collocation' or "
                              "'variational'")
-    return _compose(system, p, legs, method)
+    return _compose(system, comp, p, legs, method)
 
 
 def _legs_variational(orbit: Orbit, comp: _Compiled, p) -> list:
@@ -439,23 +577,36 @@ def _legs_variational(orbit: Orbit, comp: _Compiled, p) -> list:
 
 
 def _legs_collocation(sol: BVPSolution, comp: _Compiled, p) -> list:
-    bvp, legs = sol.bvp, []
-    for i, ((trip, lab, split), mesh) in enumerate(zip(bvp.problem.pieces, bvp.meshes)):
-        ws, T = bvp.segment_unknowns(np.asarray(sol.w, float), i)
-        ws, T = np.asarray(ws, float), float(T)
-        label = f"{lab} ({trip.name})"
-        run = (lambda mesh=mesh, ws=ws, T=T, mode=trip.mode, label=label:
-               _collocation_transfer(comp, mesh, mode, ws, T, p, label))
-        legs.append(_Leg(trip.mode, None if split else trip.event, None if split else trip.reset,
-                         _vec(mesh.start(ws)), _vec(mesh.end(ws)), label, run))
+    if not sol.bvp.problem.pieces:
+        return []
+    plan, w, n = comp.plan(sol.bvp), np.asarray(sol.w, float), comp.n
+    blocks, salt = plan.fn(w, p)              # buffers: used up before the next call
+    phis, salt = plan.transfers(blocks), salt.reshape(-1, n * n + 2)
+    legs, system = [], sol.bvp.system
+    for i, pc in enumerate(plan.pieces):
+        ws = w[pc.offset: pc.offset + pc.mesh.nvar]
+        if pc.jump_row is None:
+            y1, jump = _vec(pc.mesh.end(ws)), None
+        else:
+            y1, jump = None, (lambda i, nxt, pc=pc, ws=ws: _planned_jump(
+                system, comp, p, i, pc, ws, salt[pc.jump_row], nxt))
+        legs.append(_Leg(pc.mode, pc.event, pc.reset, ws[:n].copy(), y1, pc.label,
+                         lambda phi=phis[i]: _raised(phi), jump,
+                         lambda event, side, pc=pc: _planned(salt[pc.entry_rows[event, side]], n)))
     return legs
 
 
-def _compose(system: HybridSystem, p, legs: list, method: str) -> Monodromy:
+def _raised(phi):
+    """A transfer, or its MonodromyError raised (a singular piece of the plan)."""
+    if isinstance(phi, MonodromyError):
+        raise phi
+    return phi
+
+
+def _compose(system: HybridSystem, comp: _Compiled, p, legs: list, method: str) -> Monodromy:
     """M = S_N Phi_N ... S_1 Phi_1, with the sliding projections where they apply."""
     if not legs:
         raise MonodromyError("the orbit has no segments")
-    comp = _compiled(system)
     M, jumps = np.eye(comp.n), []
     for i, leg in enumerate(legs):
         for jump in _sliding_entry(comp, p, legs, i):
@@ -465,10 +616,11 @@ def _compose(system: HybridSystem, p, legs: list, method: str) -> Monodromy:
         if leg.event is None:                    # an interior cut: continuity only
             continue
         nxt = legs[(i + 1) % len(legs)].mode
-        jump = _jump(system, comp, p, i, leg.mode, leg.event, leg.reset, leg.y1, nxt, leg.label)
+        jump = leg.jump(i, nxt) if leg.jump else _jump(system, comp, p, i, leg.mode, leg.event,
+                                                        leg.reset, leg.y1, nxt, leg.label)
         jumps.append(jump)
         M = jump.saltation @ M
-    if not np.all(np.isfinite(M)):
+    if not np.isfinite(M).all():
         raise MonodromyError(f"the {method} monodromy matrix is not finite")
     flow = _vec(comp.f[legs[0].mode](legs[0].y0, p))
     return Monodromy(M, legs[0].y0, tuple(system.state_names), method, _phase_index(system),
@@ -492,21 +644,21 @@ def _sliding_entry(comp, p, legs, i) -> list:
     for event, sides in comp.sliding.get(leg.mode, {}).items():
         if prev.event == event:
             continue
-        grad = _vec(comp.grad[event](leg.y0, p))
-        f_slide = _vec(comp.f[leg.mode](leg.y0, p))
         Ss, errors = [], []
         for side in sides:
             try:
-                Ss.append(saltation_matrix(np.eye(comp.n), grad, comp.f[side](leg.y0, p),
-                                           f_slide))
+                known = leg.entry(event, side) if leg.entry else None
+                Ss.append(known or saltation_matrix(np.eye(comp.n), comp.grad[event](leg.y0, p),
+                                                    comp.f[side](leg.y0, p),
+                                                    comp.f[leg.mode](leg.y0, p)))
             except MonodromyError as err:
                 errors.append(f"sliding on {event} from {side}: {err}")
         entered = any(legs[j - 1].event == event for j in range(len(legs))
                       if legs[j].mode == leg.mode)
         if errors and not (entered and Ss):
             raise MonodromyError(f"{leg.label}: {errors[0]}")
-        spread = max(float(np.max(np.abs(S - Ss[0][0]))) for S, _ in Ss)
-        if not entered and spread > PHASE_ROW_TOL:
+        spread = 0.0 if entered else max(float(np.max(np.abs(S - Ss[0][0]))) for S, _ in Ss)
+        if spread > PHASE_ROW_TOL:
             raise MonodromyError(f"{leg.label}: the orbit slides on {event} throughout and the "
                                  f"one-sided returns to it from {', '.join(sides)} differ "
                                  f"(by {spread:.3g}): the period map has no derivative")
@@ -534,22 +686,31 @@ def multipliers(mono: Monodromy, tol: float = STABILITY_TOL) -> Floquet:
         mus, trivial = _phase_removed(mono)
     else:
         mus, trivial = _flow_flagged(mono)
-    order = np.lexsort((-mus.imag, -np.abs(mus)))
-    return Floquet(mus[order], trivial, Status.OK, "", mono.method, tol)
+    if mus.size > 1:
+        mus = mus[np.lexsort((-mus.imag, -np.abs(mus)))]
+    return Floquet(mus, trivial, Status.OK, "", mono.method, tol)
 
 
 def _phase_removed(mono: Monodromy):
     k, M = mono.phase_index, mono.matrix
     row = M[k].copy()
     row[k] -= 1.0                                  # M[k] - e_k
-    dev = float(np.max(np.abs(row)))
+    dev = float(np.abs(row).max())
     if dev > PHASE_ROW_TOL:
         raise MonodromyError(f"the row of the periodic state {mono.state_names[k]!r} in the "
                              f"monodromy matrix is off e_k by {dev:.3g}: the phase does not "
                              "advance at unit rate in every mode")
-    mus = np.linalg.eigvals(mono.period_map_jacobian).astype(complex)
+    mus = _eigvals(mono.period_map_jacobian)
     value = complex(M[k, k])
     return mus, Trivial(TrivialKind.PHASE, value, abs(value - 1), True, mono.state_names[k])
+
+
+def _eigvals(P: np.ndarray) -> np.ndarray:
+    """np.linalg.eigvals as complex; a finite 1 x 1 matrix is its own eigenvalue (eigvals'
+    set-up costs ~30 us, a tenth of a point's multipliers)."""
+    if P.shape == (1, 1) and math.isfinite(P[0, 0]):
+        return P.ravel().astype(complex)
+    return np.linalg.eigvals(P).astype(complex)
 
 
 def _flow_flagged(mono: Monodromy):
