@@ -69,3 +69,41 @@ def test_only_a_junction_on_a_curve_of_the_same_system_is_skipped(vds):
     assert not skip(["I4", "I1", "I3"], known.condition, {"phi": 2.0, "eps": 0.5}, [])
     assert not skip(["I4", "I3"], other, {"phi": 2.0, "eps": 0.5}, [])
     assert len(skipped) == 1
+
+
+def _round_of(cfg, brackets, monkeypatch=None):
+    """One round of walks over ``brackets`` (each its own pair: all in one round)."""
+    from vdbvp.app.engine import SerialEngine
+    plane = D.PlaneGeometry(cfg.plane, cfg.system)
+    state = D._State(plane, {}, None)
+    walks = D._Walks(cfg, plane, None, SerialEngine(), state, None)
+    continued = []
+    real = D.continue_walk
+    if monkeypatch:
+        monkeypatch.setattr(D, "continue_walk", lambda t: continued.append(t) or real(t))
+    walks.run(list(brackets), key=id, max_rounds=1)
+    return state, continued
+
+
+def test_two_brackets_of_one_curve_in_a_round_continue_it_once(tmp_path, monkeypatch):
+    """Two brackets of a round locate points of cs1: the second walk is not continued
+    (it would find cs1 again and be dropped with its switch), and it is counted as
+    skipped; the curves kept are the same."""
+    f = tmp_path / "w.yaml"
+    f.write_text(WALK)
+    cfg = load_run(f)
+    dx = 2 * math.pi / 16
+    brs = [D.Bracket((1.5 * dx, eps), (2.5 * dx, eps), "x", "E3", "E4") for eps in (0.5499, 0.58)]
+    state, continued = _round_of(cfg, brs, monkeypatch)
+    assert [t[0].bracket for t in continued] == brs[:1]
+    monkeypatch.undo()
+    monkeypatch.setattr(D._Walks, "_retraced", lambda *a: False)    # every walk continued
+    full, _ = _round_of(cfg, brs)
+    # continued, the second walk finds cs1 and its switch again (both dropped) and skips
+    # the switch retracing the first; not continued, it is the one thing skipped
+    assert (full.dropped, full.skipped) == (2, 2)
+    assert (state.dropped, state.skipped) == (0, 2)
+    assert state.tried == full.tried == 2 and state.failures == full.failures == []
+    assert len(state.curves) == 2                                  # cs1 and its switch
+    assert [c.name for c in state.curves] == [c.name for c in full.curves]
+    assert [c.rows for c in state.curves] == [c.rows for c in full.curves]

@@ -15,12 +15,16 @@
    forward and backward), of each pair of connected regions of the grid. Its
    curves are then kept in bracket order, duplicates dropped, and the next
    round takes what they left uncrossed; so the result does not depend on the
-   engine.
+   engine. Two brackets of a round may lead to one curve, so a round first
+   locates (tasks), then continues in waves (tasks): a walk whose located point
+   lies on a curve of its signature and condition, kept before or found by an
+   earlier walk of the round, is not continued (it would be found again and
+   dropped with its continuations).
 3. Where a segment of a curve's orbit vanished, switch signature and go on
    (inside the walk's task). A junction that lies on a curve the walk already
    continued, in that curve's signature and condition, is not switched: it would
    walk that curve again (found twice, it would be dropped). Curves dropped as
-   duplicates and switches skipped are counted in the record.
+   duplicates and walks or switches skipped are counted in the record.
 4. Completeness, both ways: on a finer verification grid every type change
    must be crossed by a computed curve, and every curve must separate two
    different orbits (checked by simulating on both sides at sample points;
@@ -36,8 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.curves import (Curve, CurveKind, CurveSpec, Failure, continue_curve,
-                           switch_at_vanishing)
+from ..core.curves import (Curve, CurveKind, CurveSpec, Failure, Start, continue_curve,
+                           continue_located, locate, switch_at_vanishing)
 from ..core.results import LocateStatus, PointKind, SpecialPoint
 from ..core.simulate import SimOptions, periodic_orbit
 from ..errors import VdbvpError
@@ -303,11 +307,46 @@ class _Walks:
             if not batch:
                 return
             todo = [b for b in todo if b not in batch]
+            jobs = [Walk(self.job, b, self.drift) for b in batch]
             names = [f"walk across {b.type_a}|{b.type_b} at ({p.xn}, {p.yn}) = "
                      f"({b.a[0]:.4g}, {b.a[1]:.4g})" for b in batch]
-            for res in self.engine.map(walk_bracket, [Walk(self.job, b, self.drift)
-                                                      for b in batch], names, self.tick):
+            located = self.engine.map(locate_bracket, jobs, names, self.tick)
+            for res in self._continued(jobs, located, names):
                 self.state.take(res)
+
+    def _continued(self, jobs: list, located: list, names: list) -> list:
+        """The round's WalkResults, in bracket order. Two brackets may locate one curve:
+        in waves, the first located walk of each signature and condition is continued;
+        a later one whose point is on a curve kept before or found by an earlier walk
+        of the round, in its signature and condition, is skipped (it would be found
+        again and dropped with its continuations); the rest wait for the next wave."""
+        out = [None if loc.start is not None else WalkResult([], loc.failures, loc.tried)
+               for loc in located]
+        while None in out:
+            wave, systems = [], set()
+            for i, loc in enumerate(located):
+                if out[i] is not None or loc.system() in systems:
+                    continue
+                if self._retraced(loc, out[:i]):
+                    out[i] = WalkResult([], loc.failures, loc.tried, skipped=1)
+                else:
+                    systems.add(loc.system())
+                    wave.append(i)
+            tasks = [(jobs[i], located[i]) for i in wave]
+            for i, res in zip(wave, self.engine.map(continue_walk, tasks,
+                                                    [names[i] for i in wave], self.tick)):
+                out[i] = res
+        return out
+
+    def _retraced(self, loc: Locating, earlier: list) -> bool:
+        """Is the located point on a curve of its signature and condition, kept before
+        this round or found by an earlier walk of it (one curve of a system passes
+        through a point)?"""
+        x, y = loc.params(self.plane)
+        found = [(_system(f.data), f.xy_kept) for res in earlier if res is not None
+                 for f in res.found]
+        return any(system == loc.system() and self.plane.distance(x, y, xy) < ON_CURVE
+                   for system, xy in self.state.known + found)
 
 
 def _drift_output(system) -> str:
@@ -383,7 +422,7 @@ class WalkResult:
     found: list                # the walk's curve, then its continuations (signature switch)
     failures: list
     tried: int
-    skipped: int = 0           # switches not continued: they would retrace a curve found
+    skipped: int = 0           # walks or switches not continued: they would retrace a curve
 
 
 @dataclass
@@ -399,7 +438,8 @@ class _State:
     counters: dict = field(default_factory=dict)
     tried: int = 0
     dropped: int = 0                                 # curves found again, not kept
-    skipped: int = 0                                 # switches the walks did not continue
+    skipped: int = 0                                 # walks and switches not continued
+    known: list = field(default_factory=list)        # ((signature, condition), xy) kept
 
     def take(self, res: WalkResult) -> None:
         """A walk's result: its curve unless found before, then its continuations."""
@@ -423,6 +463,7 @@ class _State:
         self.separation[name] = f.separation
         self.curves.append(data)
         self.xys.append(f.xy_kept)
+        self.known.append((_system(data), f.xy_kept))
         if self.on_result:
             self.on_result(data)
         return True
@@ -440,43 +481,103 @@ class _State:
                 return name
 
 
-def walk_bracket(job: Walk) -> WalkResult:
-    """A task: walk across one bracket (from the simpler orbit first), then continue
-    its curve past vanished segments; every curve checked and turned into data."""
-    cfg = job.cfg.resolved()
-    plane, br, drift, system = PlaneGeometry(cfg.plane, cfg.system), job.bracket, job.drift, cfg.system
+@dataclass
+class Locating:
+    """A walk's first stage: the located start (None if no end located), the failures
+    before it and the ends tried (the last one gave the start)."""
+
+    start: Start | None
+    failures: list
+    tried: int
+
+    def params(self, plane: PlaneGeometry) -> tuple:
+        return self.start.located.params[plane.xn], self.start.located.params[plane.yn]
+
+    def system(self) -> tuple:
+        """What names one curve through the located point: signature and condition."""
+        return tuple(self.start.signature), self.start.condition().name
+
+
+def _system(data: CurveData) -> tuple:
+    """(signature, condition name) of a curve found: as Locating.system names it."""
+    return tuple(data.record.get("signature", ())), data.record.get("condition")
+
+
+def _specs(cfg, plane: PlaneGeometry, br: Bracket, drift) -> list:
+    """The curve specs of a walk's two ends, in walking order."""
     lo, hi = (br.a[0], br.b[0]) if br.axis == "x" else (br.a[1], br.b[1])
     pad = 0.05 * (hi - lo)
     walks = [(br.a, 1, br.type_a), (br.b, -1, br.type_b)]
     if drift is None:
         # from the simpler orbit: on the other side the extra segment is the one that
         # vanishes on the curve, a degenerate place to continue from
-        walks.sort(key=lambda w: len(system.orbit_types.get(w[2], ())) or 99)
-    failures, tried = [], 0
-    for (sx, sy), direction, _ in walks:
-        tried += 1
-        spec = CurveSpec(start=dict(cfg.fixed, **{plane.xn: float(sx), plane.yn: float(sy)}),
-                         plane=(plane.xn, plane.yn), locate=plane.xn if br.axis == "x" else plane.yn,
-                         direction=direction,
-                         kind=CurveKind.ZERO_DRIFT if drift else CurveKind.AUTO,
-                         boxes=plane.bounds, locate_box=(lo - pad, hi + pad), output=drift,
-                         max_steps=cfg.discover.max_steps or 600)
+        walks.sort(key=lambda w: len(cfg.system.orbit_types.get(w[2], ())) or 99)
+    return [CurveSpec(start=dict(cfg.fixed, **{plane.xn: float(sx), plane.yn: float(sy)}),
+                      plane=(plane.xn, plane.yn), locate=plane.xn if br.axis == "x" else plane.yn,
+                      direction=direction,
+                      kind=CurveKind.ZERO_DRIFT if drift else CurveKind.AUTO,
+                      boxes=plane.bounds, locate_box=(lo - pad, hi + pad), output=drift,
+                      max_steps=cfg.discover.max_steps or 600)
+            for (sx, sy), direction, _ in walks]
+
+
+def _failure(br: Bracket, plane: PlaneGeometry, spec: CurveSpec, exc) -> Failure:
+    return Failure(f"walk across {br.type_a}|{br.type_b}",
+                   {plane.xn: spec.start[plane.xn], plane.yn: spec.start[plane.yn]}, str(exc))
+
+
+def locate_bracket(job: Walk) -> Locating:
+    """A task: locate the bifurcation across one bracket (from the simpler orbit first;
+    a walk that finds nothing is a failure, then the other end is tried)."""
+    cfg = job.cfg.resolved()
+    plane = PlaneGeometry(cfg.plane, cfg.system)
+    specs = _specs(cfg, plane, job.bracket, job.drift)
+    failures = []
+    for k, spec in enumerate(specs):
         try:
-            curve = continue_curve(system, spec, cfg.numerics)
+            return Locating(locate(cfg.system, spec, cfg.numerics), failures, k + 1)
         except VdbvpError as exc:
-            failures.append(Failure(f"walk across {br.type_a}|{br.type_b}",
-                                    {plane.xn: float(sx), plane.yn: float(sy)}, str(exc)))
-            continue
-        found = [_found(curve, cfg, plane, drift)]
-        skipped = []                  # junctions whose switch would retrace a curve
-        skip = _retraces(plane, curve, skipped)
-        for nxt in switch_at_vanishing(curve, cfg.numerics, skip=skip):
-            if isinstance(nxt, Failure):
-                failures.append(nxt)
-            else:
-                found.append(_found(nxt, cfg, plane, drift))
-        return WalkResult(found, failures, tried, len(skipped))
-    return WalkResult([], failures, tried)
+            failures.append(_failure(job.bracket, plane, spec, exc))
+    return Locating(None, failures, len(specs))
+
+
+def continue_walk(task: tuple) -> WalkResult:
+    """A task: (Walk, Locating) -> the walk's curves. Continue the located curve (if
+    that fails, the next end is walked as a whole, as before the split), then switch
+    past vanished segments; every curve checked and turned into data."""
+    job, loc = task
+    cfg = job.cfg.resolved()
+    plane, br = PlaneGeometry(cfg.plane, cfg.system), job.bracket
+    specs = _specs(cfg, plane, br, job.drift)
+    failures, tried, curve = list(loc.failures), loc.tried, None
+    if loc.start is not None:
+        try:
+            curve = continue_located(cfg.system, loc.start, cfg.numerics)
+        except VdbvpError as exc:
+            failures.append(_failure(br, plane, specs[tried - 1], exc))
+    for spec in specs[tried:]:
+        if curve is not None:
+            break
+        tried += 1
+        try:
+            curve = continue_curve(cfg.system, spec, cfg.numerics)
+        except VdbvpError as exc:
+            failures.append(_failure(br, plane, spec, exc))
+    if curve is None:
+        return WalkResult([], failures, tried)
+    found = [_found(curve, cfg, plane, job.drift)]
+    skipped = []                  # junctions whose switch would retrace a curve
+    for nxt in switch_at_vanishing(curve, cfg.numerics, skip=_retraces(plane, curve, skipped)):
+        if isinstance(nxt, Failure):
+            failures.append(nxt)
+        else:
+            found.append(_found(nxt, cfg, plane, job.drift))
+    return WalkResult(found, failures, tried, len(skipped))
+
+
+def walk_bracket(job: Walk) -> WalkResult:
+    """Both stages of a walk in one (what a round does, without its skips)."""
+    return continue_walk((job, locate_bracket(job)))
 
 
 def _retraces(plane: PlaneGeometry, curve: Curve, skipped: list):

@@ -27,7 +27,7 @@ import numpy as np
 from ..errors import VdbvpError
 from .admissibility import MarginKind
 from .atlas import AtlasOptions
-from .bvp import SignatureProblem
+from .bvp import SignatureProblem, discretize
 from .collocation import Collocation
 from .conditions import (Condition, adding_sliding, crossing_sliding, grazing_sliding,
                          switching_sliding, zero_drift)
@@ -130,25 +130,77 @@ def plane_boxes(system: HybridSystem, bounds: dict) -> dict:
 def continue_curve(system: HybridSystem, spec: CurveSpec, numerics: Numerics = Numerics(),
                    progress=None) -> Curve:
     """Locate the bifurcation from ``spec.start`` and continue its curve both ways."""
+    return continue_located(system, locate(system, spec, numerics, progress), numerics, progress)
+
+
+@dataclass
+class Start:
+    """A located bifurcation, ready for :func:`continue_located`. Plain data (the
+    condition as its recipe), so that a task can return it: discovery decides which
+    located curves are worth continuing."""
+
+    spec: CurveSpec
+    signature: list            # of the start orbit: the curve's BVP
+    kind: CurveKind
+    recipe: tuple              # (condition kind, its arguments): see _remade
+    w0: np.ndarray             # the located point's unknowns of the curve's BVP
+    located: Located
+    seconds: float             # wall time of the locate
+
+    def condition(self) -> Condition:
+        return _remade(self.recipe)
+
+
+def locate(system: HybridSystem, spec: CurveSpec, numerics: Numerics = Numerics(),
+           progress=None) -> Start:
+    """Steps 1-2 of the module docstring: simulate, walk in ``spec.locate`` to the
+    first vanishing margin, and name the condition there."""
     t0 = time.perf_counter()
     orbit = periodic_orbit(system, spec.start)
     problem = SignatureProblem.for_orbit(orbit)
     one, sol, located = _walk(system, problem, orbit, spec, numerics, progress)
     kind, cond, split = _condition(one, located, spec)
+    hit = located.walk.points[located.walk.special_points[-1].index]
+    w0 = _start_vector(one, problem, cond, numerics, hit, split)
+    return Start(spec, list(problem.signature), kind, _recipe(cond), w0, located,
+                 time.perf_counter() - t0)
+
+
+def continue_located(system: HybridSystem, start: Start, numerics: Numerics = Numerics(),
+                     progress=None) -> Curve:
+    """Step 3: continue a located curve both ways from its start."""
+    t0 = time.perf_counter()
+    spec, cond, located = start.spec, start.condition(), start.located
+    problem = SignatureProblem(system, start.signature)
     opts = numerics.atlas if not spec.max_steps else replace(numerics.atlas,
                                                              max_steps=spec.max_steps)
     two = Continuation(problem, list(spec.plane), _fixed(spec.start, spec.plane), [cond],
                        numerics.collocation, opts, plane_boxes(system, spec.boxes),
                        stop_on_inadmissible=spec.stop_on_inadmissible,
                        corrector=numerics.corrector, locator=numerics.locator)
-    hit = located.walk.points[located.walk.special_points[-1].index]
-    w0 = _start_vector(one, two, hit, split)
-    _guard(two, two.u_of(w0, located.params), cond)
+    _guard(two, two.u_of(start.w0, located.params), cond)
     _watch_user_values(two, spec)
-    halves = [two.run(two.start(w0, located.params, {spec.plane[0]: d}), progress)
+    halves = [two.run(two.start(start.w0, located.params, {spec.plane[0]: d}), progress)
               for d in (-1, +1)]
-    return Curve(kind, cond, two, Branch.join(*halves), problem.signature, located, spec,
-                 time.perf_counter() - t0)
+    return Curve(start.kind, cond, two, Branch.join(*halves), problem.signature, located, spec,
+                 start.seconds + time.perf_counter() - t0)
+
+
+_MAKERS = {"crossing_sliding": crossing_sliding, "switching_sliding": switching_sliding,
+           "adding_sliding": adding_sliding, "grazing_sliding": grazing_sliding,
+           "zero_drift": zero_drift}
+
+
+def _recipe(cond: Condition) -> tuple:
+    """What rebuilds ``cond`` (its build function is a closure, not data)."""
+    if cond.kind == "zero_drift":
+        return cond.kind, cond.output
+    at = () if cond.at == "inside" else (cond.at,)
+    return (cond.kind, cond.segment, cond.event, *at)
+
+
+def _remade(recipe: tuple) -> Condition:
+    return _MAKERS[recipe[0]](*recipe[1:])
 
 
 def _fixed(params: dict, free) -> dict:
@@ -260,10 +312,11 @@ def _watch_user_values(two: Continuation, spec: CurveSpec) -> None:
             two.watch(f"{name} = {v:g}", fn, PointKind.UZ, v, source=name)
 
 
-def _start_vector(one: Continuation, two: Continuation, hit, split) -> np.ndarray:
+def _start_vector(one: Continuation, problem, cond: Condition, numerics: Numerics, hit,
+                  split) -> np.ndarray:
     """The walk's end as unknowns of the curve's BVP (cut in two where split)."""
     if split is None:
-        return hit.u[: one.bvp.nw]
+        return hit.u[: one.bvp.nw].copy()
     orbit = one.solution(hit.u).to_orbit(anchored=False)
     k, t = split
     pieces = []
@@ -271,7 +324,10 @@ def _start_vector(one: Continuation, two: Continuation, hit, split) -> np.ndarra
         cuts = [(s.t_start, t), (t, s.t_end)] if i == k else [(s.t_start, s.t_end)]
         pieces += [(lambda tau, s=s, a=a, b=b: s.states(a + tau * (b - a)), b - a)
                    for a, b in cuts]
-    return two.bvp.pack(pieces)
+    # the BVP the curve's Continuation makes (equal problems share one, see discretize)
+    cut = SignatureProblem(problem.system, problem.signature,
+                           sorted(set(problem.splits) | set(cond.splits)))
+    return discretize(cut, numerics.collocation).pack(pieces)
 
 
 @dataclass
