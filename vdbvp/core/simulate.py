@@ -23,6 +23,12 @@ map P (state at phase 0 -> state one forcing period later). Orbits with a stick
 phase forget their past and repeat after one period; stick-free orbits
 contract slowly, so the fixed point is solved by Newton on P(x) - x, to the
 accuracy the integrator can deliver.
+
+Trajectories merge: after a stick (or any motion that forgets where it came
+from) two runs that enter the same mode at the same time and state have the
+same future. A period run given a reference run of the same period joins it
+there and takes the rest from it (the isolation check's neighbours, the
+transient's repeats), instead of integrating it again.
 """
 
 from __future__ import annotations
