@@ -342,11 +342,10 @@ class _Walks:
         """Is the located point on a curve of its signature and condition, kept before
         this round or found by an earlier walk of it (one curve of a system passes
         through a point)?"""
-        x, y = loc.params(self.plane)
         found = [(_system(f.data), f.xy_kept) for res in earlier if res is not None
                  for f in res.found]
-        return any(system == loc.system() and self.plane.distance(x, y, xy) < ON_CURVE
-                   for system, xy in self.state.known + found)
+        return _lies_on(self.plane, *loc.params(self.plane), loc.system(),
+                        self.state.known + found)
 
 
 def _drift_output(system) -> str:
@@ -587,13 +586,20 @@ def _retraces(plane: PlaneGeometry, curve: Curve, skipped: list):
     a point; a curve of another system may cross it, as at the junction itself).
     Skipped junctions are appended to ``skipped``."""
     def skip(signature, condition, params, switched) -> bool:
-        x, y = params[plane.xn], params[plane.yn]
-        on = any(list(c.signature) == list(signature) and c.condition.name == condition.name
-                 and plane.distance(x, y, plane.xy(c)) < ON_CURVE for c in [curve, *switched])
+        walked = [((tuple(c.signature), c.condition.name), plane.xy(c))
+                  for c in [curve, *switched]]
+        on = _lies_on(plane, params[plane.xn], params[plane.yn],
+                      (tuple(signature), condition.name), walked)
         if on:
             skipped.append(params)
         return on
     return skip
+
+
+def _lies_on(plane: PlaneGeometry, x: float, y: float, system: tuple, curves: list) -> bool:
+    """Is (x, y) on one of ``curves`` ((system, xy) pairs) of the same ``system``
+    (signature, condition name)? One curve of a system passes through a point."""
+    return any(s == system and plane.distance(x, y, xy) < ON_CURVE for s, xy in curves)
 
 
 def _found(curve: Curve, cfg, plane: PlaneGeometry, drift) -> Found:
