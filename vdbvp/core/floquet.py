@@ -441,6 +441,12 @@ def _vec(x) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ saltation
+def _grazes(denom: float, scale: float) -> bool:
+    """Is grad h . f (``denom``) too small against |grad h| |f| (``scale``) for a
+    transversal crossing? (NaN grazes: no saltation matrix is claimed.)"""
+    return not abs(denom) > TRANSVERSALITY_TOL * scale
+
+
 def saltation_matrix(G_y, grad_h, f_prev, f_next) -> tuple[np.ndarray, float]:
     """S = G_y + (f_next - G_y f_prev) grad_h^T / (grad_h . f_prev), and the denominator.
 
@@ -450,7 +456,7 @@ def saltation_matrix(G_y, grad_h, f_prev, f_next) -> tuple[np.ndarray, float]:
     f_prev, f_next = _vec(f_prev), _vec(f_next)
     denom = float(grad_h @ f_prev)
     scale = math.sqrt(grad_h @ grad_h) * math.sqrt(f_prev @ f_prev)    # np.linalg.norm's sums
-    if not abs(denom) > TRANSVERSALITY_TOL * scale:
+    if _grazes(denom, scale):
         raise MonodromyError(f"grad h . f = {denom:.3g} (|grad h| |f| = {scale:.3g}): the "
                              "event is reached tangentially (grazing), its saltation matrix "
                              "is undefined; the orbit's stability is unknown")
@@ -486,7 +492,7 @@ def _planned(data: np.ndarray, n: int) -> tuple | None:
     """(S, grad h . f_prev) from a row of a plan's saltation data; None where the row
     says grazing: the numeric path then decides, and words the error as it always has."""
     denom = float(data[n * n])
-    if not abs(denom) > TRANSVERSALITY_TOL * float(data[n * n + 1]):
+    if _grazes(denom, float(data[n * n + 1])):
         return None
     return data[:n * n].reshape(n, n).copy(), denom
 
