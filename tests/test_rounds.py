@@ -104,3 +104,20 @@ def test_a_change_only_the_fine_grid_sees_is_walked_too(tmp_path):
     rows = (tmp_path / "out" / rec["branches"][0]["csv"]).read_text().splitlines()
     assert len(rows) > 5 and json.loads((tmp_path / "out" / "run.json").read_text())[
         "status"] == "complete"
+
+
+def test_the_coarse_grid_is_cells_of_the_fine_grid_where_its_sizes_divide():
+    from vdbvp.app.discover import subgrid
+
+    def centres(n, lo=0.0, hi=1.0):          # cell centres, as type_grid places them
+        return lo + (np.arange(n) + 0.5) * (hi - lo) / n
+
+    T = np.array([[f"t{i}{j}" for i in range(6)] for j in range(9)], dtype=object)
+    fine = TypeGrid(centres(6), centres(9), T, {(4, 4): "failed", (3, 4): "failed"})
+    g = subgrid(fine, 2, 3)                  # k = 3 by 3: the middle cell of each block
+    assert np.allclose(g.xs, centres(2)) and np.allclose(g.ys, centres(3))
+    assert g.types.tolist() == [["t11", "t41"], ["t14", "t44"], ["t17", "t47"]]
+    assert g.errors == {(1, 1): "failed"} and g.nested == (3, 3)
+    h = subgrid(fine, 3, 9)                  # k = 2: the lower middle, a quarter cell off
+    assert np.allclose(h.xs, centres(3) - 0.25 / 3) and np.allclose(h.ys, centres(9))
+    assert subgrid(fine, 4, 3) is None and subgrid(fine, 2, 2) is None

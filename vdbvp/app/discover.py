@@ -1,7 +1,9 @@
 """Automatic discovery of the sliding-bifurcation curves in a parameter plane.
 
-1. Sample orbit types on a coarse grid with the simulator (a cell whose
-   simulation fails is "?", counted and reported, never dropped).
+1. Sample orbit types on the verification grid (step 4) with the simulator (a
+   cell whose simulation fails is "?", counted and reported, never dropped); the
+   coarse grid is every k-th cell of it where its sizes divide the fine grid's
+   (:func:`subgrid`), else it is simulated on its own.
 2. Every pair of grid neighbours of different type brackets a curve. Unless a
    curve already computed crosses the bracket, walk from one end towards the
    other until an admissibility margin vanishes (that names the bifurcation),
@@ -83,6 +85,7 @@ class TypeGrid:
     ys: np.ndarray
     types: np.ndarray
     errors: dict = field(default_factory=dict)     # (i, j) -> message of a "?" cell
+    nested: tuple | None = None     # (kx, ky): every k-th cell of a finer grid (see subgrid)
 
 
 def type_grid(system_ref, fixed: dict, plane, nx: int, ny: int, engine=None,
@@ -99,6 +102,20 @@ def type_grid(system_ref, fixed: dict, plane, nx: int, ny: int, engine=None,
     T = np.array([[t for t, _ in row] for row in rows], dtype=object)
     errors = {(i, j): e for j, row in enumerate(rows) for i, (t, e) in enumerate(row) if t == "?"}
     return TypeGrid(xs, ys, T, errors)
+
+
+def subgrid(fine: TypeGrid, nx: int, ny: int) -> TypeGrid | None:
+    """The nx x ny grid as every k-th cell of ``fine`` (k = its size over n, per axis),
+    the cell kept in each block of k its middle one (the lower middle for even k);
+    None where n does not divide the fine grid's size. Its cells sit up to a quarter
+    of a cell off the centres type_grid would use; they are classified once."""
+    kx, ky = len(fine.xs) // nx, len(fine.ys) // ny
+    if kx * nx != len(fine.xs) or ky * ny != len(fine.ys) or min(kx, ky) < 1:
+        return None
+    ii, jj = kx * np.arange(nx) + (kx - 1) // 2, ky * np.arange(ny) + (ky - 1) // 2
+    errors = {(a, b): fine.errors[(i, j)] for a, i in enumerate(ii) for b, j in enumerate(jj)
+              if (i, j) in fine.errors}
+    return TypeGrid(fine.xs[ii], fine.ys[jj], fine.types[np.ix_(jj, ii)], errors, (kx, ky))
 
 
 @dataclass(frozen=True)
@@ -263,7 +280,10 @@ def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Disc
     tick = (lambda *_: progress()) if progress else None  # noqa: E731
     grids = dict(system_ref=cfg.system_ref, fixed=cfg.fixed, plane=cfg.plane, engine=engine,
                  drift=drift, base_dir=cfg.base_dir)
-    grid = type_grid(nx=d.grid[0], ny=d.grid[1], **grids)
+    fine = d.verify or (2 * d.grid[0], 2 * d.grid[1])
+    verify = type_grid(nx=fine[0], ny=fine[1], **grids)
+    # the coarse grid's cells, where they are cells of the fine grid, are not simulated twice
+    grid = subgrid(verify, *d.grid) or type_grid(nx=d.grid[0], ny=d.grid[1], **grids)
     state = _State(plane, d.names, on_result)
     for name, xy in (done or {}).items():
         state.used.add(name)
@@ -271,8 +291,6 @@ def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Disc
     periodic = plane.period_x is not None
     walks = _Walks(cfg, plane, drift, engine, state, tick)
     walks.run(brackets(grid, periodic), _round_key(grid, periodic, drift))
-    fine = d.verify or (2 * d.grid[0], 2 * d.grid[1])
-    verify = type_grid(nx=fine[0], ny=fine[1], **grids)
     # a region the coarse grid missed (thinner than its cells): walk the fine grid's
     # unexplained brackets too, then check again
     changes = brackets(verify, periodic)
@@ -280,7 +298,8 @@ def discover(cfg, engine=None, on_result=None, done=None, progress=None) -> Disc
     missing = walks.uncrossed(changes)
     missing += brackets(verify, periodic, unknown=True)
     unclassified = [(verify.xs[i], verify.ys[j], e) for (i, j), e in verify.errors.items()]
-    unclassified += [(grid.xs[i], grid.ys[j], e) for (i, j), e in grid.errors.items()]
+    if grid.nested is None:
+        unclassified += [(grid.xs[i], grid.ys[j], e) for (i, j), e in grid.errors.items()]
     return Discovery(grid, verify, state.curves, state.failures, missing, unclassified,
                      state.tried, state.separation,
                      {"dropped": state.dropped, "skipped": state.skipped})
