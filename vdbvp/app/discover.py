@@ -44,6 +44,7 @@ import numpy as np
 
 from ..core.curves import (Curve, CurveKind, CurveSpec, Failure, Start, continue_curve,
                            continue_located, locate, switch_at_vanishing)
+from ..core.compiled import CompileOptions
 from ..core.results import LocateStatus, PointKind, SpecialPoint
 from ..core.simulate import SimOptions, periodic_orbit
 from ..errors import VdbvpError
@@ -51,7 +52,9 @@ from .config import system_of
 from .curvedata import CurveData, curve_data
 from .engine import SerialEngine
 
-FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.4, substeps=12)
+# the quiet steps in C (the same steps to the bit; the Python loop, warned, without a compiler)
+FAST = SimOptions(rtol=1e-10, atol=1e-12, max_step=0.4, substeps=12,
+                  native=CompileOptions(functions=True))
 PREFIX = {CurveKind.CROSSING_SLIDING: "cs", CurveKind.SWITCHING_SLIDING: "ss",
           CurveKind.ADDING_SLIDING: "ad", CurveKind.GRAZING_SLIDING: "gs",
           CurveKind.ZERO_DRIFT: "zd"}

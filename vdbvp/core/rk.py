@@ -160,7 +160,8 @@ class Dop853:
         self.k = events.numel_out(0) if events is not None else 0
         self.m = substeps if self.k else 0
         self.rhs = FastFunction(f)
-        self.step = FastFunction(step_function(f, events, self.m))
+        self.step_fn = step_function(f, events, self.m)
+        self.step = FastFunction(self.step_fn)
         self.owner = None          # the Integration whose p and tol are in step's buffers
 
     def start(self, t0: float, z0, p, rtol: float, atol: float, max_step: float):

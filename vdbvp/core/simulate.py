@@ -47,7 +47,10 @@ from ..errors import ModelError, SimulationError, VdbvpError
 from .model import HybridSystem
 from .orbit import ISOLATION_TOL, Orbit, Segment, not_isolated
 from .pyfun import python_function
-from .rk import Dop853
+from . import rk_native
+from .compiled import BuildError, CompileOptions, warn_fallback
+from .rk import TOO_SMALL, Dop853
+from .rk_native import NativeSteps
 
 EPS = np.finfo(float).eps
 
@@ -68,6 +71,8 @@ class SimOptions:
     max_steps_per_mode: int = 100_000
     event_tol: float = 1e-12       # |event| (and its Lie derivatives) below this counts as zero
     time_tol: float = 1e-13        # segments shorter than this are the zero-length ones
+    # with ``functions``: the quiet steps in C (rk_native; the same steps to the bit)
+    native: CompileOptions | None = None
 
     def __post_init__(self):
         if not (isinstance(self.substeps, int) and 1 <= self.substeps <= 1000):
@@ -107,6 +112,25 @@ def _dop853(field: str, events: str, m: int) -> Dop853:
 
 def _casadi(f) -> ca.Function:
     return getattr(f, "casadi", f)                  # python_function keeps its CasADi function
+
+
+QUIET_STEPS = 2000            # quiet steps per C call: Python (Ctrl-C) runs between calls
+_NATIVE = weakref.WeakKeyDictionary()
+
+
+def _native(dop: Dop853, opt: SimOptions) -> NativeSteps | None:
+    """The C loop of ``dop``'s quiet steps if ``opt.native`` asks for functions and it
+    builds (else None: the Python loop, warned once with the reason)."""
+    if opt.native is None or not opt.native.functions:
+        return None
+    built = _NATIVE.setdefault(dop, {})
+    if opt.native not in built:
+        try:
+            built[opt.native] = NativeSteps(dop, opt.native)
+        except BuildError as exc:
+            warn_fallback(f"compiled steps {dop.step_fn.name()}", str(exc))
+            built[opt.native] = None
+    return built[opt.native]
 
 
 def exit_events(num, mode: str) -> list:
@@ -297,10 +321,25 @@ class Simulator:
         if at_once is not None:
             return t0, np.array(z0), at_once, piece
         m = opt.substeps
-        run = _stepper(num, mode, m).start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
-        for _ in range(opt.max_steps_per_mode):
+        dop = _stepper(num, mode, m)
+        run, native = dop.start(t0, z0, p, opt.rtol, opt.atol, opt.max_step), _native(dop, opt)
+        taken = 0
+        while taken < opt.max_steps_per_mode:
             t_old = run.t
-            msg = run.step()
+            if native is not None and all(w.state == ARMED for w in watches):
+                quiet, code = native.advance(run, [(w.k, w.d, w.hist) for w in watches], k,
+                                             t_section,
+                                             min(QUIET_STEPS, opt.max_steps_per_mode - taken))
+                for d in quiet:
+                    piece.add(d.t, d)
+                taken += len(quiet)
+                if code == rk_native.QUIET:
+                    continue
+                msg = TOO_SMALL if code == rk_native.TOO_SMALL else None
+                t_old = run.t if msg else run.t_old
+            else:
+                msg = run.step()
+            taken += 1
             if msg is not None:
                 raise SimulationError(f"integration failed in mode {mode!r} at t = {t_old:.15g} "
                                       f"({msg}) at {self._where()}; try looser SimOptions.rtol")
