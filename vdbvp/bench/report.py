@@ -92,8 +92,9 @@ def _classification(c) -> list:
             f"the periodic orbit from rest, its isolation checked): "
             f"**{c['ms_per_point']:.1f} ms** CPU per point, the VDS at alpha = 0.456 on "
             f"{c['points']} points of (phi, eps) with types {', '.join(c['types'])}.{wrong} "
-            "A figure's discovery classifies about a thousand points (a 16 x 10 grid, a "
-            "32 x 20 verification grid, both sides of each curve at 8 samples)."]
+            "A figure's discovery classifies about 770 points (a 32 x 20 verification "
+            "grid, whose every other cell is the 16 x 10 grid, and both sides of each curve "
+            "at 8 samples); the quiet steps of the simulation run in C (`rk_native`)."]
 
 
 def markdown(results: dict, runs: list, sweep: list) -> str:
