@@ -152,6 +152,40 @@ class Dense:
         return ts, zs
 
 
+def initial_step_function(f: ca.Function) -> ca.Function:
+    """Hairer's starting step (scipy's select_initial_step, t_bound = inf) in SX:
+    (z, p, tol, max_step) -> h. One call instead of ~15 numpy operations on a few
+    states (~45 us a mode run); the same arithmetic up to the order of the sums."""
+    z, p = ca.SX.sym("z", f.numel_in(0)), ca.SX.sym("p", f.numel_in(1))
+    tol, max_step = ca.SX.sym("tol", 2), ca.SX.sym("max_step")
+
+    def rms(x):
+        return ca.sqrt(ca.sumsqr(x) / x.numel())
+
+    scale = tol[1] + ca.fabs(z) * tol[0]
+    f0 = f.call([z, p])[0]
+    d0, d1 = rms(z / scale), rms(f0 / scale)
+    h0 = ca.if_else(ca.logic_or(d0 < 1e-5, d1 < 1e-5), 1e-6, 0.01 * d0 / d1)
+    f1 = f.call([z + h0 * f0, p])[0]
+    d2 = rms((f1 - f0) / scale) / h0
+    h1 = ca.if_else(ca.logic_and(d1 <= 1e-15, d2 <= 1e-15), ca.fmax(1e-6, h0 * 1e-3),
+                    (0.01 / ca.fmax(d1, d2)) ** (1 / 8))
+    return ca.Function(f"first_{f.name()}", [z, p, tol, max_step],
+                       [ca.fmin(ca.fmin(100 * h0, h1), max_step)])
+
+
+def probe_function(n: int, events: ca.Function | None) -> ca.Function:
+    """(z_old, F, x, p) -> (g, z): the events and the state at the fraction x of a
+    step, from its dense output (``Dense``): one call per evaluation of a root
+    finder instead of the interpolant in numpy and an event call (~6x cheaper)."""
+    z_old, F, x = ca.SX.sym("z_old", n), ca.SX.sym("F", n, 7), ca.SX.sym("x")
+    w = _weights(x)
+    z = z_old + sum([w[j] * F[:, j] for j in range(1, 7)], w[0] * F[:, 0])
+    p = ca.SX.sym("p", events.numel_in(1) if events is not None else 0)
+    g = events.call([z, p])[0] if events is not None else ca.SX(0, 1)
+    return ca.Function("probe", [z_old, F, x, p], [g, z])
+
+
 class Dop853:
     """The compiled DOP853 step of one right-hand side (see the module's contract)."""
 
@@ -160,15 +194,22 @@ class Dop853:
         self.k = events.numel_out(0) if events is not None else 0
         self.m = substeps if self.k else 0
         self.rhs = FastFunction(f)
+        self.first = FastFunction(initial_step_function(f))
         self.step = FastFunction(step_function(f, events, self.m))
+        self._probe = FastFunction(probe_function(self.n, events))
         self.owner = None          # the Integration whose p and tol are in step's buffers
 
     def start(self, t0: float, z0, p, rtol: float, atol: float, max_step: float):
         return Integration(self, t0, z0, p, rtol, atol, max_step)
 
-
-def _rms(x) -> float:
-    return float(np.sqrt(np.dot(x, x) / x.size))
+    def probe(self, dense: "Dense", p) -> FastFunction:
+        """The probe on ``dense``'s step at parameters p: write the fraction x of the
+        step to ``ins[2][0]``, ``evaluate()``, read (g, z) from ``outs``."""
+        fn = self._probe
+        fn.ins[0][:] = dense.z_old
+        fn.ins[1][:] = dense.F.ravel()              # F as 7 x n is the n x 7 column-major
+        fn.ins[3][:] = p
+        return fn
 
 
 class Integration:
@@ -186,20 +227,9 @@ class Integration:
 
     def _initial_step(self) -> float:
         """Hairer's starting step (scipy's select_initial_step, t_bound = inf)."""
-        z, rhs = self.z, self.method.rhs
-        if z.size == 0:
+        if self.z.size == 0:
             return np.inf
-        scale = self.atol + np.abs(z) * self.rtol
-        f0 = rhs(z, self.p)[0].copy()
-        d0, d1 = _rms(z / scale), _rms(f0 / scale)
-        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-        f1 = rhs(z + h0 * f0, self.p)[0]
-        d2 = _rms((f1 - f0) / scale) / h0
-        if d1 <= 1e-15 and d2 <= 1e-15:
-            h1 = max(1e-6, h0 * 1e-3)
-        else:
-            h1 = (0.01 / max(d1, d2)) ** (1 / 8)
-        return min(100 * h0, h1, self.max_step)
+        return float(self.method.first(self.z, self.p, self.tol, self.max_step)[0][0])
 
     def step(self):
         t = self.t

@@ -127,6 +127,21 @@ def _stepper(num, mode: str, m: int) -> Dop853:
     return cache[(mode, m)]
 
 
+def _on_step(probe, i: int, j: int, c: float, d, before):
+    """f(t) for the root finders: entry j of the probe's output i (0: the exit events,
+    1: the state) at t, minus c, for t in the step d; ``before(t)`` at earlier times
+    (a bracket's left end, on the piece's step before: as the piece would pick)."""
+    x, out, t_old, h, evaluate = probe.ins[2], probe.outs[i], d.t_old, d.h, probe.evaluate
+
+    def f(t):
+        if t <= t_old:
+            return before(t)
+        x[0] = (t - t_old) / h                      # the fraction as Dense takes it
+        evaluate()
+        return float(out[j]) - c
+    return f
+
+
 class _Piece:
     """Dense output of one mode run, stitched from the integrator's steps."""
 
@@ -297,7 +312,8 @@ class Simulator:
         if at_once is not None:
             return t0, np.array(z0), at_once, piece
         m = opt.substeps
-        run = _stepper(num, mode, m).start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
+        method = _stepper(num, mode, m)
+        run = method.start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
         for _ in range(opt.max_steps_per_mode):
             t_old = run.t
             msg = run.step()
@@ -310,9 +326,6 @@ class Simulator:
             # the mode (a brief stick exit, say) can start and end within one step
             sub = interp.times(m)
             hits = []
-            # the piece at t, straight from this step where t is in it (what the piece
-            # would pick too): the root finders' hot path
-            at = (lambda t, d=interp: d(t) if t > d.t_old else piece(t))  # noqa: E731
             for w in watches:
                 try:
                     br = w.feed(sub, w.vals(run.g, m), piece)
@@ -322,11 +335,16 @@ class Simulator:
                         f"at t = {t0:.15g}, but event {exc.event} left it at t = {exc.t:.15g} "
                         f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
                 if br is not None:
-                    hits.append((self._root(lambda t, w=w: w.g(at(t)), *br), w.tr))
+                    f = _on_step(method.probe(interp, p), 0, w.k, 0.0, interp,
+                                 lambda t, w=w: w.g(piece(t)))
+                    hits.append((self._root(f, *br), w.tr))
             # the section: the phase (time itself if autonomous) reaching t_section
-            if (run.z[k] if k is not None else run.t) >= t_section:
-                hits.append((self._root(lambda t: (at(t)[k] if k is not None else t)
-                                        - t_section, t_old, run.t), None))
+            if k is None and run.t >= t_section:
+                hits.append((self._root(lambda t: t - t_section, t_old, run.t), None))
+            elif k is not None and run.z[k] >= t_section:
+                f = _on_step(method.probe(interp, p), 1, k, t_section, interp,
+                             lambda t: piece(t)[k] - t_section)
+                hits.append((self._root(f, t_old, run.t), None))
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
                 piece.breaks[-1] = t_hit
