@@ -12,7 +12,7 @@ Contract
     Function), ``z`` a dense vector of n states; the field is autonomous (a
     time that matters is one of the states). ``events``: an optional Function
     ``(z, p) -> g`` (k values), sampled at ``substeps`` (m) equal sub-steps of
-    every step. Builds once ``step(z, p, h, tol) -> (z_new, err, F, G)``: the
+    every step. Builds once ``step(z, p, h, tol) -> (z_new, err, F, G, C)``: the
     8th-order state after a step h; Hairer's error norm (the E5 estimate
     corrected by E3, as scipy's ``_estimate_error_norm``; 1 at the tolerance,
     ``tol = (rtol, atol)``); the dense-output coefficients F_0..F_6 (Hairer's,
@@ -20,7 +20,10 @@ Contract
     F as 7 x n), with the Butcher tables of
     ``scipy.integrate._ivp.dop853_coefficients``; and g at the m sub-step
     states of the dense output, the last exactly at z_new (m x k, so its
-    column-major buffer is event by event). One call per step: a step's Python costs
+    column-major buffer is event by event); and C, per event, 1 where its m samples
+    are all < 0 with none of the inner ones (2..m-1) at least both its neighbours,
+    else 0 (a step an event inside its mode can pass without a look, see
+    :mod:`vdbvp.core.simulate`). One call per step: a step's Python costs
     microseconds per operation, the SX arithmetic nanoseconds.
 ``Dop853.start(t0, z0, p, rtol, atol, max_step) -> Integration``
     forward in time, with scipy's initial step and control: Hairer's error
@@ -32,7 +35,8 @@ Contract
     one accepted step (``t_old, z_old -> t, z``), or the reason it failed
     (the step fell below the spacing of floats near t; then nothing moved).
     ``Integration.g``: the events at the step's sub-steps (a list, event by
-    event, m values each), at the times ``Dense.times(m)``.
+    event, m values each), at the times ``Dense.times(m)``; ``Integration.calm``:
+    C as a list.
 ``Integration.dense() -> Dense``
     the interpolant of the last step: ``dense(t)`` is (n,) for a scalar t and
     (n, m) for m times (as scipy's ``DenseOutput``); ``dense.samples(m)`` is
@@ -66,7 +70,7 @@ def _combo(coeffs, K):
 
 def step_function(f: ca.Function, events: ca.Function | None = None,
                   m: int = 0) -> ca.Function:
-    """The SX step (z, p, h, tol) -> (z_new, err, F as n x 7, G as m x k) of ``f``."""
+    """The SX step (z, p, h, tol) -> (z_new, err, F as n x 7, G as m x k, C (k)) of ``f``."""
     n = f.numel_in(0)
     z, p, h = ca.SX.sym("z", n), ca.SX.sym("p", f.numel_in(1)), ca.SX.sym("h")
     tol = ca.SX.sym("tol", 2)
@@ -85,13 +89,26 @@ def step_function(f: ca.Function, events: ca.Function | None = None,
     dz = z_new - z
     F = [dz, h * K[0] - dz, 2 * dz - h * (K[_S] + K[0])]
     F += [h * _combo(d, K) for d in dc.D]
-    G = ca.SX(0, m)
+    G, C = ca.SX(0, m), ca.SX(0, 1)
     if events is not None and m > 0:
         W = _grid(m)
         subs = [z + _combo(W[j], F) for j in range(m - 1)] + [z_new]
         G = ca.horzcat(*[events.call([x, p])[0] for x in subs]).T
+        C = ca.vertcat(*[_calm([G[j, e] for j in range(m)]) for e in range(G.size2())])
     return ca.Function(f"dop853_{f.name()}", [z, p, h, tol],
-                       [z_new, _error_norm(z, z_new, err5, err3, h, tol), ca.horzcat(*F), G])
+                       [z_new, _error_norm(z, z_new, err5, err3, h, tol), ca.horzcat(*F), G, C])
+
+
+def _calm(v: list):
+    """1 if the samples v are all < 0 and none of the inner ones is at least both its
+    neighbours (no maximum to test for a touch), else 0: the sub-step loop of the
+    common step, in SX instead of Python (~5 us a step and event)."""
+    ok = v[0] < 0
+    for j in range(1, len(v)):
+        ok = ca.logic_and(ok, v[j] < 0)
+    for j in range(1, len(v) - 1):
+        ok = ca.logic_and(ok, ca.logic_not(ca.logic_and(v[j] >= v[j - 1], v[j] >= v[j + 1])))
+    return ok
 
 
 def _error_norm(z, z_new, err5, err3, h, tol):
@@ -219,7 +236,7 @@ class Integration:
         self.method, self.p = method, np.array(p, float)
         self.rtol, self.atol = max(rtol, 100 * np.finfo(float).eps), atol
         self.tol = np.array([self.rtol, atol])
-        self.g = []
+        self.g, self.calm = [], []
         self.max_step = max_step
         self.t, self.z = float(t0), np.array(z0, float)
         self.t_old = self.z_old = self._F = None
@@ -241,7 +258,7 @@ class Integration:
                 return TOO_SMALL
             t_new = t + h_abs
             h = t_new - t                         # the step actually made, rounded
-            z_new, err, F, G = self._step(h)
+            z_new, err, F, G, C = self._step(h)
             err = float(err[0])
             if err < 1:
                 factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err ** EXPONENT)
@@ -252,7 +269,7 @@ class Integration:
         self.t_old, self.z_old = t, self.z
         self.t, self.z = t_new, z_new.copy()
         self._F = F.reshape(7, self.method.n).copy()    # the n x 7 buffer, column-major
-        self.g = G.tolist()
+        self.g, self.calm = G.tolist(), C.tolist()
         return None
 
     def _step(self, h: float) -> list:

@@ -109,11 +109,6 @@ def _casadi(f) -> ca.Function:
     return getattr(f, "casadi", f)                  # python_function keeps its CasADi function
 
 
-def exit_events(num, mode: str) -> list:
-    """The distinct events of the mode's exits, in the order of its transitions."""
-    return list(dict.fromkeys(tr.event for tr in num.exits(mode)))
-
-
 def _stepper(num, mode: str, m: int) -> Dop853:
     cache = _STEPPERS.setdefault(num, {})
     if (mode, m) not in cache:
@@ -121,7 +116,8 @@ def _stepper(num, mode: str, m: int) -> Dop853:
         z, p = ca.SX.sym("z", num.n + num.nq), ca.SX.sym("p", fn.numel_in(1))
         y = z[: num.n]
         field = ca.Function(f"field_{mode}", [z, p], [fn(y, p)])
-        g = [_casadi(num.event[e])(y, p) for e in exit_events(num, mode)]
+        # each exit's val = direction * g (< 0 inside), as the watches take it
+        g = [tr.direction * _casadi(num.event[tr.event])(y, p) for tr in num.exits(mode)]
         events = ca.Function(f"exits_{mode}", [z, p], [ca.vertcat(ca.SX(0, 1), *g)])
         cache[(mode, m)] = _dop853(field.serialize(), events.serialize(), m)
     return cache[(mode, m)]
@@ -173,43 +169,38 @@ class _Watch:
     disarmed one cannot fire until val is clearly inside.
     """
 
-    def __init__(self, tr, fn, k: int, tol: float):
-        """``fn(z)``: the event at a state; ``k``: its place among the step's events."""
+    def __init__(self, tr, fn, k: int, m: int, tol: float):
+        """``fn(z)``: the event at a state; ``k``: its place among the step's events,
+        m samples each."""
         self.tr, self.fn, self.k, self.d, self.tol = tr, fn, k, tr.direction, tol
+        self.lo, self.hi = k * m, (k + 1) * m
         self.state, self.on_surface, self.t0 = ARMED, False, None
         self.hist = []                       # the last two (t, val) samples
 
     def val(self, z) -> float:
-        return self.d * self.g(z)
+        return self.d * float(self.fn(z)[0])
 
-    def g(self, z) -> float:
-        return float(self.fn(z)[0])
-
-    def vals(self, g: list, m: int) -> list:
-        """``val`` at a step's m sub-steps, from its events ``g`` (event by event)."""
-        d = self.d
-        return [d * v for v in g[self.k * m:(self.k + 1) * m]]
-
-    def feed(self, ts, vals, piece):
-        """Bracket (a, b) of the first firing among new samples (times and their
-        ``val``), or None."""
-        if self.state == ARMED and max(vals) < 0 and not self._peak(vals):
-            # the common step: armed, inside, no maximum to test for a touch; the
-            # loop below would only move the history on
-            self.hist = (self.hist + list(zip(ts[-2:], vals[-2:])))[-2:]
+    def feed(self, d, g: list, calm: list, piece):
+        """Bracket (a, b) of the first firing among the samples of the step ``d``, or
+        None; ``g``: the step's vals, event by event, ``calm``: its flags (rk.py)."""
+        vals = g[self.lo:self.hi]
+        if self.state == ARMED and calm[self.k] and not self._edge_peak(vals):
+            # the common step: armed, inside, no maximum to test for a touch; the loop
+            # in _feed would only move the history on, to the step's last two samples
+            # (at the times Dense.times gives)
+            m = len(vals)
+            last = [(d.t_old + (m - 1) * (d.h / m), vals[-2])] if m > 1 else self.hist[-1:]
+            self.hist = last + [(d.t, vals[-1])]
             return None
-        return self._feed(ts, vals, piece)
+        return self._feed(d.times(len(vals)), vals, piece)
 
-    def _peak(self, vals) -> bool:
-        """Would ``_feed`` test a touch: a sample at least both its neighbours (the
-        history's last two first)?"""
-        seq = [v for _, v in self.hist] + vals
-        a, b = seq[0], seq[1]
-        for c in seq[2:]:              # a plain loop: this runs at every step
-            if b >= a and b >= c:
-                return True
-            a, b = b, c
-        return False
+    def _edge_peak(self, vals) -> bool:
+        """A sample at least both its neighbours (``_feed`` would test a touch) that the
+        step's calm flag does not see: the history's last, or the step's first."""
+        hist, a = self.hist, self.hist[-1][1]
+        if len(hist) == 2 and a >= hist[0][1] and a >= vals[0]:
+            return True
+        return len(vals) > 1 and vals[0] >= a and vals[0] >= vals[1]
 
     def _feed(self, ts, vals, piece):
         for t, v in zip(ts, vals):
@@ -277,10 +268,10 @@ class Simulator:
         """Watches of the mode's exits; (watches, exit) where exit is a transition
         that ends the mode at t0 itself, or None."""
         num, p, tol = self.num, self.p, self.options.event_tol
-        watches, order = [], exit_events(num, mode)
-        for tr in num.exits(mode):
+        watches = []
+        for k, tr in enumerate(num.exits(mode)):
             fn = num.event[tr.event]
-            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), order.index(tr.event), tol)
+            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), k, self.options.substeps, tol)
             v0 = w.val(z0)
             w.hist, w.t0 = [(t0, v0)], t0
             if v0 < -tol:
@@ -324,11 +315,10 @@ class Simulator:
             piece.add(run.t, interp)
             # the events' signs on a sub-grid of the step: a short excursion out of
             # the mode (a brief stick exit, say) can start and end within one step
-            sub = interp.times(m)
             hits = []
             for w in watches:
                 try:
-                    br = w.feed(sub, w.vals(run.g, m), piece)
+                    br = w.feed(interp, run.g, run.calm, piece)
                 except _Degenerate as exc:
                     raise SimulationError(
                         f"degenerate point: mode {mode!r} resumed after a zero-length excursion "
@@ -336,7 +326,7 @@ class Simulator:
                         f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
                 if br is not None:
                     f = _on_step(method.probe(interp, p), 0, w.k, 0.0, interp,
-                                 lambda t, w=w: w.g(piece(t)))
+                                 lambda t, w=w: w.val(piece(t)))
                     hits.append((self._root(f, *br), w.tr))
             # the section: the phase (time itself if autonomous) reaching t_section
             if k is None and run.t >= t_section:
