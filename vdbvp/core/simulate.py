@@ -125,12 +125,12 @@ def _stepper(num, mode: str, m: int) -> Dop853:
 
 def _on_step(probe, i: int, j: int, c: float, d, before):
     """f(t) for the root finders: entry j of the probe's output i (0: the exit events,
-    1: the state) at t, minus c, for t in the step d; ``before(t)`` at earlier times
-    (a bracket's left end, on the piece's step before: as the piece would pick)."""
+    1: the state) at t, minus c, for t in the step d (its start included: there the
+    probe gives z_old itself); ``before(t)`` at earlier times (a bracket's left end)."""
     x, out, t_old, h, evaluate = probe.ins[2], probe.outs[i], d.t_old, d.h, probe.evaluate
 
     def f(t):
-        if t <= t_old:
+        if t < t_old:
             return before(t)
         x[0] = (t - t_old) / h                      # the fraction as Dense takes it
         evaluate()
@@ -338,10 +338,20 @@ class Simulator:
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
                 piece.breaks[-1] = t_hit
-                return t_hit, piece(t_hit), tr, piece
+                return t_hit, self._state_at(method.probe(interp, p), interp, t_hit, piece), \
+                    tr, piece
         raise SimulationError(f"mode {mode!r} from t = {t0:.15g} took more than "
                               f"{opt.max_steps_per_mode} steps at {self._where()}; "
                               "try a larger SimOptions.max_step or looser rtol")
+
+    @staticmethod
+    def _state_at(probe, d, t: float, piece) -> np.ndarray:
+        """The state at t, through the probe if t is in the step d (one buffered call
+        instead of the interpolant in numpy)."""
+        if t < d.t_old:
+            return piece(t)
+        probe.ins[2][0] = (t - d.t_old) / d.h
+        return probe.evaluate()[1].copy()
 
     @staticmethod
     def _root(f, a: float, b: float) -> float:
