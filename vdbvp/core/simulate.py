@@ -41,7 +41,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
+from scipy.optimize import minimize_scalar
 
 from ..errors import ModelError, SimulationError, VdbvpError
 from .model import HybridSystem
@@ -136,6 +136,42 @@ def _on_step(probe, i: int, j: int, c: float, d, before):
         evaluate()
         return float(out[j]) - c
     return f
+
+
+def _brent(f, a: float, b: float, fa: float, fb: float, xtol: float = 1e-15,
+           rtol: float = 4 * EPS, maxiter: int = 200) -> float:
+    """The root of f in [a, b] by Brent's method (Brent 1973, zeroin), given fa and
+    fb of opposite signs; to |bracket| < xtol + rtol |x| (scipy's brentq test). Here
+    and not scipy's brentq: that one evaluates both ends again and wraps f in a NaN
+    check, ~40 % of a root's cost when f is one buffered call."""
+    c, fc, d, e = a, fa, b - a, b - a
+    for _ in range(maxiter):
+        if (fb > 0) == (fc > 0):              # keep the root between b and c
+            c, fc, d, e = a, fa, b - a, b - a
+        if abs(fc) < abs(fb):                 # b the best estimate
+            a, b, c, fa, fb, fc = b, c, b, fb, fc, fb
+        tol, half = 0.5 * (xtol + rtol * abs(b)), 0.5 * (c - b)
+        if fb == 0 or abs(half) < tol:
+            return b
+        if abs(e) < tol or abs(fa) <= abs(fb):
+            d = e = half                      # bisection
+        else:
+            s = fb / fa
+            if a == c:                        # secant
+                p, q = 2 * half * s, 1 - s
+            else:                             # inverse quadratic interpolation
+                q, r = fa / fc, fb / fc
+                p = s * (2 * half * q * (q - r) - (b - a) * (r - 1))
+                q = (q - 1) * (r - 1) * (s - 1)
+            p, q = (p, -q) if p > 0 else (-p, q)
+            if 2 * p < min(3 * half * q - abs(tol * q), abs(e * q)):
+                e, d = d, p / q               # the interpolation step is accepted
+            else:
+                d = e = half
+        a, fa = b, fb
+        b += d if abs(d) > tol else (tol if half > 0 else -tol)
+        fb = f(b)
+    raise RuntimeError(f"Brent's method did not converge in {maxiter} iterations")
 
 
 class _Piece:
@@ -362,7 +398,7 @@ class Simulator:
             return a
         if fb == 0 or fa * fb > 0:   # exact zero at the end, or touched within rounding
             return b
-        return brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+        return _brent(f, a, b, fa, fb)
 
     # ---- one forcing period
     def run_period(self, y0: np.ndarray, mode: str | None = None, t0: float = 0.0,
