@@ -57,6 +57,7 @@ from scipy.integrate._ivp import dop853_coefficients as dc
 from .compiled import FastFunction
 
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
+EPS = float(np.finfo(float).eps)
 EXPONENT = -1.0 / 8.0                 # error estimator of order 7
 TOO_SMALL = "Required step size is less than spacing between numbers."
 _S = dc.N_STAGES                      # 12 stages, the 13th is f at the new state
@@ -211,6 +212,7 @@ class Dop853:
         self.k = events.numel_out(0) if events is not None else 0
         self.m = substeps if self.k else 0
         self.rhs = FastFunction(f)
+        self.events = FastFunction(events) if events is not None else None
         self.first = FastFunction(initial_step_function(f))
         self.step = FastFunction(step_function(f, events, self.m))
         self._probe = FastFunction(probe_function(self.n, events))
@@ -234,7 +236,7 @@ class Integration:
 
     def __init__(self, method: Dop853, t0, z0, p, rtol, atol, max_step):
         self.method, self.p = method, np.array(p, float)
-        self.rtol, self.atol = max(rtol, 100 * np.finfo(float).eps), atol
+        self.rtol, self.atol = max(rtol, 100 * EPS), atol
         self.tol = np.array([self.rtol, atol])
         self.g, self.calm = [], []
         self.max_step = max_step

@@ -300,15 +300,16 @@ class Simulator:
         return ", ".join(f"{k} = {v!r}" for k, v in self.params.items())
 
     # ---- one mode until an exit event or the next section
-    def _watches(self, mode: str, t0: float, z0: np.ndarray, disarm: tuple):
+    def _watches(self, mode: str, t0: float, z0: np.ndarray, disarm: tuple, method):
         """Watches of the mode's exits; (watches, exit) where exit is a transition
         that ends the mode at t0 itself, or None."""
         num, p, tol = self.num, self.p, self.options.event_tol
         watches = []
+        v0s = method.events(z0, p)[0].tolist()       # the exits' vals at z0 in one call
         for k, tr in enumerate(num.exits(mode)):
             fn = num.event[tr.event]
             w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), k, self.options.substeps, tol)
-            v0 = w.val(z0)
+            v0 = v0s[k]
             w.hist, w.t0 = [(t0, v0)], t0
             if v0 < -tol:
                 pass
@@ -335,11 +336,11 @@ class Simulator:
         """
         num, p, opt, k = self.num, self.p, self.options, self.k_phase
         piece = piece or _Piece(z0, t0)
-        watches, at_once = self._watches(mode, t0, z0, disarm)
-        if at_once is not None:
-            return t0, np.array(z0), at_once, piece
         m = opt.substeps
         method = _stepper(num, mode, m)
+        watches, at_once = self._watches(mode, t0, z0, disarm, method)
+        if at_once is not None:
+            return t0, np.array(z0), at_once, piece
         run = method.start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
         for _ in range(opt.max_steps_per_mode):
             t_old = run.t
@@ -642,7 +643,8 @@ class _Reference:
         for k, s in enumerate(self.segments):
             if s.mode == mode and s.t_start - time_tol <= t < s.t_end:
                 zr = np.asarray(s.dense(t), float)
-                if np.max(np.abs(zr[:n] - z[:n])) > JOIN_TOL * max(1.0, np.max(np.abs(z[:n]))):
+                # ndarray.max, not np.max: the wrapper costs more than the 2-state max
+                if np.abs(zr[:n] - z[:n]).max() > JOIN_TOL * max(1.0, np.abs(z[:n]).max()):
                     return None
                 off = np.concatenate([np.zeros(n), z[n:] - zr[n:]])
                 first = replace(s, t_start=t, dense=_Offset(s.dense, off))
