@@ -212,7 +212,6 @@ class Dop853:
         self.k = events.numel_out(0) if events is not None else 0
         self.m = substeps if self.k else 0
         self.rhs = FastFunction(f)
-        self.events = FastFunction(events) if events is not None else None
         self.first = FastFunction(initial_step_function(f))
         self.step = FastFunction(step_function(f, events, self.m))
         self._probe = FastFunction(probe_function(self.n, events))

@@ -46,7 +46,7 @@ from scipy.optimize import minimize_scalar
 from ..errors import ModelError, SimulationError, VdbvpError
 from .model import HybridSystem
 from .orbit import ISOLATION_TOL, Orbit, Segment, not_isolated
-from .pyfun import python_function
+from .compiled import FastFunction
 from .rk import Dop853
 
 EPS = np.finfo(float).eps
@@ -75,20 +75,25 @@ class SimOptions:
                              "[1, 1000] (events are only seen at sub-steps)")
 
 
-# Lie derivatives (d/dt and d2/dt2 of an event along a mode's field), compiled
-# once per numeric system: they decide events that start on their surface.
-_LIE = weakref.WeakKeyDictionary()
+# The mode's exits at its start: each val = direction * g and its first two Lie
+# derivatives (d/dt, d2/dt2 along the mode's field; they decide events that start
+# on their surface), in one buffered call; compiled once per numeric system.
+_STARTS = weakref.WeakKeyDictionary()
 
 
-def _lie_function(num, mode: str, event: str):
-    cache = _LIE.setdefault(num, {})
-    if (mode, event) not in cache:
+def _start_function(num, mode: str) -> FastFunction:
+    cache = _STARTS.setdefault(num, {})
+    if mode not in cache:
         s = num.system
-        d1 = ca.jtimes(s.events[event], s.y, s.modes[mode])
-        d2 = ca.jtimes(d1, s.y, s.modes[mode])
-        fn = ca.Function(f"lie_{event}_{mode}", [s.y, s.p], [ca.vertcat(d1, d2)])
-        cache[(mode, event)] = python_function(fn)
-    return cache[(mode, event)]
+        z = ca.SX.sym("z", num.n + num.nq)
+        g, d1, d2 = [], [], []
+        for tr in num.exits(mode):
+            g.append(tr.direction * s.events[tr.event])
+            d1.append(ca.jtimes(g[-1], s.y, s.modes[mode]))
+            d2.append(ca.jtimes(d1[-1], s.y, s.modes[mode]))
+        out = [ca.substitute(ca.vertcat(ca.SX(0, 1), *e), s.y, z[: num.n]) for e in (g, d1, d2)]
+        cache[mode] = FastFunction(ca.Function(f"start_{mode}", [z, s.p], out))
+    return cache[mode]
 
 
 # The DOP853 step of each mode's field on z = (y, quadratures) (the quadratures do
@@ -300,12 +305,12 @@ class Simulator:
         return ", ".join(f"{k} = {v!r}" for k, v in self.params.items())
 
     # ---- one mode until an exit event or the next section
-    def _watches(self, mode: str, t0: float, z0: np.ndarray, disarm: tuple, method):
+    def _watches(self, mode: str, t0: float, z0: np.ndarray, disarm: tuple):
         """Watches of the mode's exits; (watches, exit) where exit is a transition
         that ends the mode at t0 itself, or None."""
         num, p, tol = self.num, self.p, self.options.event_tol
         watches = []
-        v0s = method.events(z0, p)[0].tolist()       # the exits' vals at z0 in one call
+        v0s, d1s, d2s = (v.tolist() for v in _start_function(num, mode)(z0, p))
         for k, tr in enumerate(num.exits(mode)):
             fn = num.event[tr.event]
             w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), k, self.options.substeps, tol)
@@ -318,8 +323,7 @@ class Simulator:
             elif v0 > tol:
                 return watches, tr                      # entered outside: leaves at once
             else:
-                d1, d2 = tr.direction * np.asarray(
-                    _lie_function(num, mode, tr.event)(z0[: self.n], p)).ravel()
+                d1, d2 = d1s[k], d2s[k]
                 out = d1 if abs(d1) > tol else d2 if abs(d2) > tol else 0.0
                 if out > 0:
                     return watches, tr                  # on the surface, moving out
@@ -338,7 +342,7 @@ class Simulator:
         piece = piece or _Piece(z0, t0)
         m = opt.substeps
         method = _stepper(num, mode, m)
-        watches, at_once = self._watches(mode, t0, z0, disarm, method)
+        watches, at_once = self._watches(mode, t0, z0, disarm)
         if at_once is not None:
             return t0, np.array(z0), at_once, piece
         run = method.start(t0, z0, p, opt.rtol, opt.atol, opt.max_step)
