@@ -247,10 +247,14 @@ class Integration:
         """Hairer's starting step (scipy's select_initial_step, t_bound = inf)."""
         if self.z.size == 0:
             return np.inf
-        return float(self.method.first(self.z, self.p, self.tol, self.max_step)[0][0])
+        fn = self.method.first
+        fn.ins[0][:] = self.z
+        fn.ins[1][:] = self.p
+        fn.ins[2][0], fn.ins[2][1], fn.ins[3][0] = self.rtol, self.atol, self.max_step
+        return float(fn.evaluate()[0][0])
 
     def step(self):
-        t = self.t
+        t, fn = self.t, self._load()
         min_step = 10 * abs(math.nextafter(t, math.inf) - t)
         h_abs = max(min(self.h_abs, self.max_step), min_step)
         rejected = False
@@ -259,7 +263,8 @@ class Integration:
                 return TOO_SMALL
             t_new = t + h_abs
             h = t_new - t                         # the step actually made, rounded
-            z_new, err, F, G, C = self._step(h)
+            fn.ins[2][0] = h
+            z_new, err, F, G, C = fn.evaluate()
             err = float(err[0])
             if err < 1:
                 factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err ** EXPONENT)
@@ -273,17 +278,17 @@ class Integration:
         self.g, self.calm = G.tolist(), C.tolist()
         return None
 
-    def _step(self, h: float) -> list:
-        """The compiled step from (t, z) by h. The buffers of p and tol are written
-        only when another integration used the step since (they stay fixed here)."""
+    def _load(self) -> FastFunction:
+        """The compiled step with z in its buffers (once for all tries of a step); those
+        of p and tol are written only when another integration used it since (they
+        stay fixed here)."""
         fn, method = self.method.step, self.method
         if method.owner is not self:
             fn.ins[1][:] = self.p
             fn.ins[3][:] = self.tol
             method.owner = self
         fn.ins[0][:] = self.z
-        fn.ins[2][0] = h
-        return fn.evaluate()
+        return fn
 
     def dense(self) -> Dense:
         return Dense(self.t_old, self.t, self.z_old, self.z, self._F)
