@@ -20,12 +20,17 @@ from scipy.integrate import DOP853
 from vdbvp.core.rk import TOO_SMALL, Dop853
 
 
-def _method(name, n, rhs):
+def _field(name, n, rhs):
     z, p = ca.SX.sym("z", n), ca.SX.sym("p", 1)
-    return Dop853(ca.Function(name, [z, p], [ca.vertcat(*rhs(z, p))]))
+    return ca.Function(name, [z, p], [ca.vertcat(*rhs(z, p))])
 
 
-OSC = _method("osc", 3, lambda z, p: [z[1], -z[0], z[0] ** 2])     # z = (sin, cos, int sin^2)
+def _method(name, n, rhs):
+    return Dop853(_field(name, n, rhs))
+
+
+OSC_FIELD = _field("osc", 3, lambda z, p: [z[1], -z[0], z[0] ** 2])  # z = (sin, cos, int sin^2)
+OSC = Dop853(OSC_FIELD)
 EXP = _method("exp", 1, lambda z, p: [p[0] * z[0]])
 VDP = _method("vdp", 2, lambda z, p: [z[1], p[0] * (1 - z[0] ** 2) * z[1] - z[0]])
 
@@ -168,3 +173,45 @@ def test_discovery_classifies_as_the_oracle(vds):
         assert np.abs(np.array(times) - ref["switch_times"]).max() < 1e-8
         types.add(ref["orbit_type"])
     assert types == {"E1", "E2", "E3", "E4", "E5", "E6"}
+
+
+def test_the_probe_gives_the_dense_output_and_the_events():
+    """The probe's state at a fraction of the step is the interpolant's (up to the
+    order of the sums), its events those of that state."""
+    z, p = ca.SX.sym("z", 3), ca.SX.sym("p", 1)
+    events = ca.Function("ev", [z, p], [ca.vertcat(z[0] - 0.5, z[1] * z[2])])
+    method = Dop853(OSC_FIELD, events, 4)
+    run = method.start(0.0, [0.0, 1.0, 0.0], [0.0], 1e-10, 1e-12, 0.3)
+    run.step()
+    run.step()
+    d = run.dense()
+    probe = method.probe(d, [0.0])
+    for x in (0.0, 0.3, 0.77, 1.0):
+        probe.ins[2][0] = x
+        g, zx = (a.copy() for a in probe.evaluate())
+        ref = d(d.t_old + x * d.h)
+        assert np.allclose(zx, ref, rtol=0, atol=1e-15)
+        assert np.allclose(g, [zx[0] - 0.5, zx[1] * zx[2]], rtol=0, atol=1e-15)
+    probe.ins[2][0] = 0.0
+    assert np.array_equal(probe.evaluate()[1], d.z_old)     # the step's start exactly
+
+
+def _calm(v):
+    inner = any(v[j] >= v[j - 1] and v[j] >= v[j + 1] for j in range(1, len(v) - 1))
+    return float(max(v) < 0 and not inner)
+
+
+def test_the_calm_flags_are_the_sub_step_test():
+    """C: all m samples < 0 and no inner one at least both its neighbours, per event."""
+    z, p = ca.SX.sym("z", 3), ca.SX.sym("p", 1)
+    events = ca.Function("ev", [z, p], [ca.vertcat(z[0] - 0.9, -z[1] - 0.1, z[1] - 2)])
+    method = Dop853(OSC_FIELD, events, 6)
+    run = method.start(0.0, [0.0, 1.0, 0.0], [0.0], 1e-10, 1e-12, 0.5)
+    seen = set()
+    while run.t < 7:
+        run.step()
+        for e in range(3):
+            v = run.g[6 * e:6 * (e + 1)]
+            assert run.calm[e] == _calm(v)
+            seen.add(run.calm[e])
+    assert seen == {0.0, 1.0}

@@ -524,3 +524,17 @@ def test_a_run_that_joins_an_orbit_ends_where_the_full_run_ends(orbit_type):
             assert np.abs(q_joined - q_full).max() < 1e-10          # states and quadratures
             assert [g.mode for g in joined[0]] == [g.mode for g in full[0]]
             assert steps[-1] < steps[-2]
+
+
+@pytest.mark.parametrize("f, a, b", [(lambda x: math.sin(x) - 0.3, 0.0, 1.0),
+                                     (lambda x: x ** 3 - 0.2, -0.5, 1.2),
+                                     (lambda x: math.tanh(50 * (x - 0.61)), 0.1, 1.3),
+                                     (lambda x: (x - 0.37) ** 5, -0.2, 0.9)])
+def test_brent_finds_the_root_scipy_finds(f, a, b):
+    """The simulator's own Brent (given the bracket's values) and scipy's brentq
+    agree to their tolerance."""
+    from scipy.optimize import brentq
+
+    from vdbvp.core.simulate import _brent
+    ref = brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+    assert abs(_brent(f, a, b, f(a), f(b)) - ref) <= 2e-15 + 8 * np.finfo(float).eps * abs(ref)

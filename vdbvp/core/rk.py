@@ -25,12 +25,17 @@ Contract
     else 0 (a step an event inside its mode can pass without a look, see
     :mod:`vdbvp.core.simulate`). One call per step: a step's Python costs
     microseconds per operation, the SX arithmetic nanoseconds.
+``Dop853.probe(dense, p) -> FastFunction``
+    the events and the state at a fraction x of ``dense``'s step (written to
+    ``ins[2][0]``; ``evaluate()`` gives (g, z)), for root finders: one buffered
+    call an evaluation. Up to the order of its sums, what ``dense(t)`` gives.
 ``Dop853.start(t0, z0, p, rtol, atol, max_step) -> Integration``
     forward in time, with scipy's initial step and control: Hairer's error
     norm, safety 0.9, factors in [0.2, 10], no growth right after a rejected
     step, steps at most ``max_step``, rtol at least 100 eps. It takes scipy's
-    steps (with t_bound = inf): the same first step, and later ones apart by
-    the rounding of the error estimates only.
+    steps (with t_bound = inf): the same first step (one compiled call, apart by
+    the order of its sums), and later ones apart by the rounding of the error
+    estimates only.
 ``Integration.step() -> None | str``
     one accepted step (``t_old, z_old -> t, z``), or the reason it failed
     (the step fell below the spacing of floats near t; then nothing moved).
