@@ -1,14 +1,15 @@
 """DOP853's quiet steps in C: no Python between the steps far from any event.
 
-Most steps of a mode run are quiet: every exit event is armed and inside at all of
-the step's sub-steps (val < 0) with no sample at least both its neighbours (no touch
-to test), and the section is not reached. For such a step the simulator's Python
-only moves each event's history on. :class:`NativeSteps` takes quiet steps in C, in
-a loop around the compiled DOP853 step (CasADi's generated code of the same SX
-function), with :meth:`Integration.step`'s control written in the same operations
-in the same order, so the steps are the same to the last bit. It stops after the
-first step that is not quiet (or after ``limit`` steps, so that Ctrl-C is seen),
-and the simulator treats that step as before.
+Most steps of a mode run are quiet: every exit event is armed, its step calm (all
+sub-step samples inside, val < 0, with no inner maximum: the step function's flag)
+with no maximum at the step's edges either (no touch to test), and the section is
+not reached. For such a step the simulator's Python only moves each event's history
+on. :class:`NativeSteps` takes quiet steps in C, in a loop around the compiled
+DOP853 step (CasADi's generated code of the same SX function), with
+:meth:`Integration.step`'s control written in the same operations in the same
+order, so the steps are the same to the last bit. It stops after the first step
+that is not quiet (or after ``limit`` steps, so that Ctrl-C is seen), and the
+simulator treats that step as before.
 
 Contract
 --------
@@ -18,12 +19,12 @@ for ``dop`` (a :class:`~vdbvp.core.rk.Dop853`); raises
 step does not agree with CasADi's.
 ``NativeSteps.advance(run, watches, k_phase, t_section, limit) -> (steps, code)``:
 ``run`` an :class:`~vdbvp.core.rk.Integration` of ``dop``; ``watches`` a list of
-(k, direction, hist) for the armed exit events (k: the event's place among the
-step's events; hist: its last one or two (t, val) samples, as the simulator keeps
-them). Takes accepted steps until one is not quiet (code LOUD: ``run`` is left
-just after it, as ``run.step()`` would, its ``g`` set; the histories are those
-before it), ``limit`` quiet ones were taken (QUIET), or the step fell below the
-spacing of floats (TOO_SMALL: nothing moved on that step). ``steps``: the
+(k, hist) for the armed exit events (k: the exit's place among the step's events;
+hist: its last one or two (t, val) samples, as the simulator keeps them). Takes
+accepted steps until one is not quiet (code LOUD: ``run`` is left just after it,
+as ``run.step()`` would, its ``g`` and ``calm`` set; the histories are those
+before it), min(``limit``, CHUNK) quiet ones were taken (QUIET), or the step fell
+below the spacing of floats (TOO_SMALL: nothing moved on that step). ``steps``: the
 :class:`~vdbvp.core.rk.Dense` of every quiet step, in order; the watches'
 histories are moved on over them.
 """
@@ -45,41 +46,28 @@ QUIET, LOUD, TOO_SMALL = 0, 1, 2
 _LOOP = r"""
 #include <math.h>
 
-static int vdbvp_quiet(const double* G, long long m, long long nw, const long long* wk,
-                       const double* wd, double* hist, long long* hn, double t_old,
+/* Is the accepted step quiet (as simulate._Watch.feed's common step and the section
+   test decide)? If so, move the histories on as feed does. G: each exit's m vals;
+   C: each exit's calm flag (rk.step_function). */
+static int vdbvp_quiet(const double* G, const double* C, long long m, long long nw,
+                       const long long* wk, double* hist, long long* hn, double t_old,
                        double t, double t_sec, const double* z, long long k_phase) {
   if ((k_phase >= 0 ? z[k_phase] : t) >= t_sec) return 0;
   for (long long c = 0; c < nw; ++c) {
-    const double* g = G + wk[c] * m;
-    double seq[2 + M_MAX];
-    long long L = hn[c];
-    for (long long i = 0; i < L; ++i) seq[i] = hist[4 * c + 2 * i + 1];
-    for (long long j = 0; j < m; ++j) {
-      double v = wd[c] * g[j];
-      if (!(v < 0)) return 0;                     /* outside, on the surface, or NaN */
-      seq[L + j] = v;
-    }
-    double a = seq[0], b = seq[1];
-    for (long long i = 2; i < L + m; ++i) {
-      double cc = seq[i];
-      if (b >= a && b >= cc) return 0;            /* a maximum: a touch to test */
-      a = b; b = cc;
-    }
+    const double* v = G + wk[c] * m;
+    double* h = hist + 4 * c;
+    double a = h[2 * (hn[c] - 1) + 1];
+    if (!(C[wk[c]] != 0)) return 0;
+    if (hn[c] == 2 && a >= h[1] && a >= v[0]) return 0;
+    if (m > 1 && v[0] >= a && v[0] >= v[1]) return 0;
   }
-  double dt = (t - t_old) / (double)m;            /* Dense.times(m)[-2:] */
   for (long long c = 0; c < nw; ++c) {
-    const double* g = G + wk[c] * m;
-    double ts[2], vs[2];
-    long long q = 0;
-    if (m >= 2) { ts[q] = t_old + (double)(m - 1) * dt; vs[q++] = wd[c] * g[m - 2]; }
-    ts[q] = t; vs[q++] = wd[c] * g[m - 1];
-    double at[4], av[4];
-    long long L = hn[c], r = 0;
-    for (long long i = 0; i < L; ++i) { at[r] = hist[4 * c + 2 * i]; av[r++] = hist[4 * c + 2 * i + 1]; }
-    for (long long i = 0; i < q; ++i) { at[r] = ts[i]; av[r++] = vs[i]; }
-    long long s0 = r >= 2 ? r - 2 : 0;
-    for (long long i = s0; i < r; ++i) { hist[4 * c + 2 * (i - s0)] = at[i]; hist[4 * c + 2 * (i - s0) + 1] = av[i]; }
-    hn[c] = r - s0;
+    const double* v = G + wk[c] * m;
+    double* h = hist + 4 * c;
+    if (m > 1) { h[0] = t_old + (double)(m - 1) * ((t - t_old) / (double)m); h[1] = v[m - 2]; }
+    else { h[0] = h[2 * (hn[c] - 1)]; h[1] = h[2 * (hn[c] - 1) + 1]; }
+    h[2] = t; h[3] = v[m - 1];
+    hn[c] = 2;
   }
   return 1;
 }
@@ -88,12 +76,12 @@ static int vdbvp_quiet(const double* G, long long m, long long nw, const long lo
    step function's failure code (0: none). */
 int vdbvp_advance(const double* p, const double* tol, double max_step, double* th,
                   long long n, long long m, long long nw, const long long* wk,
-                  const double* wd, double* hist, long long* hn, long long k_phase,
-                  double t_sec, long long limit, double* out_t, double* out_z,
-                  double* out_F, double* G, long long* iw, double* w, long long* info) {
+                  double* hist, long long* hn, long long k_phase, double t_sec,
+                  long long limit, double* out_t, double* out_z, double* out_F, double* G,
+                  double* C, long long* iw, double* w, long long* info) {
   double h_arg, err;
   const double* arg[4];
-  double* res[4];
+  double* res[5];
   info[0] = 0; info[1] = 0;
   for (long long s = 0; s < limit; ++s) {
     double t = out_t[s];
@@ -109,7 +97,8 @@ int vdbvp_advance(const double* p, const double* tol, double max_step, double* t
       h = t_new - t;
       h_arg = h;
       arg[0] = z; arg[1] = p; arg[2] = &h_arg; arg[3] = tol;
-      res[0] = out_z + (s + 1) * n; res[1] = &err; res[2] = out_F + s * 7 * n; res[3] = G;
+      res[0] = out_z + (s + 1) * n; res[1] = &err; res[2] = out_F + s * 7 * n;
+      res[3] = G; res[4] = C;
       int flag = STEP_NAME((const casadi_real**)arg, (casadi_real**)res, iw, w, 0);
       if (flag) return flag;
       if (err < 1) {
@@ -125,7 +114,7 @@ int vdbvp_advance(const double* p, const double* tol, double max_step, double* t
     }
     out_t[s + 1] = t_new;
     info[0] = s + 1;
-    if (!vdbvp_quiet(G, m, nw, wk, wd, hist, hn, t, t_new, t_sec, out_z + (s + 1) * n,
+    if (!vdbvp_quiet(G, C, m, nw, wk, hist, hn, t, t_new, t_sec, out_z + (s + 1) * n,
                      k_phase)) { info[1] = 1; return 0; }
   }
   return 0;
@@ -134,7 +123,8 @@ int vdbvp_advance(const double* p, const double* tol, double max_step, double* t
 
 _P, _I, _F64 = ctypes.c_void_p, ctypes.c_longlong, ctypes.c_double
 # vdbvp_advance's arguments, in order
-_ARGS = [_P, _P, _F64, _P, _I, _I, _I, _P, _P, _P, _P, _I, _F64, _I, _P, _P, _P, _P, _P, _P, _P]
+_ARGS = [_P, _P, _F64, _P, _I, _I, _I, _P, _P, _P, _I, _F64, _I, _P, _P, _P, _P, _P, _P, _P,
+         _P]
 CHUNK = 256               # steps a call may take (the buffers' size; Python runs between calls)
 
 
@@ -162,30 +152,30 @@ class NativeSteps:
         n, self.m = dop.n, max(dop.m, 1)
         self.p, self.tol, self.th = np.zeros(dop.step.ins[1].size), np.zeros(2), np.zeros(2)
         self.t, self.z, self.F = np.zeros(CHUNK + 1), np.zeros((CHUNK + 1, n)), np.zeros((CHUNK, 7, n))
-        self.G, self.info = np.zeros(max(self.m * dop.k, 1)), np.zeros(2, np.int64)
+        self.G, self.C = np.zeros(max(self.m * dop.k, 1)), np.zeros(max(dop.k, 1))
+        self.info = np.zeros(2, np.int64)
         self._watch_buffers(4)
 
     def _watch_buffers(self, nw: int) -> None:
-        self.wk, self.wd = np.zeros(nw, np.int64), np.zeros(nw)
-        self.hist, self.hn = np.zeros(4 * nw), np.zeros(nw, np.int64)
+        self.wk, self.hist, self.hn = np.zeros(nw, np.int64), np.zeros(4 * nw), np.zeros(nw, np.int64)
         a = lambda x: x.ctypes.data    # noqa: E731
-        self._ptrs = [a(self.wk), a(self.wd), a(self.hist), a(self.hn)]
-        self._bufs = [a(self.t), a(self.z), a(self.F), a(self.G), a(self._work[0]),
+        self._ptrs = [a(self.wk), a(self.hist), a(self.hn)]
+        self._bufs = [a(self.t), a(self.z), a(self.F), a(self.G), a(self.C), a(self._work[0]),
                       a(self._work[1]), a(self.info)]
 
     def advance(self, run, watches: list, k_phase: int | None, t_section: float, limit: int):
         nw, n = len(watches), self.dop.n
         if nw > len(self.wk):
             self._watch_buffers(nw)
-        for c, (k, d, h) in enumerate(watches):
-            self.wk[c], self.wd[c], self.hn[c] = k, d, len(h)
+        for c, (k, h) in enumerate(watches):
+            self.wk[c], self.hn[c] = k, len(h)
             for i, (t, v) in enumerate(h):
                 self.hist[4 * c + 2 * i], self.hist[4 * c + 2 * i + 1] = t, v
         self.p[:], self.tol[:], self.th[1] = run.p, run.tol, run.h_abs
         self.t[0], self.z[0] = run.t, run.z
-        wk, wd, hist, hn = self._ptrs
+        wk, hist, hn = self._ptrs
         flag = self._fn(self.p.ctypes.data, self.tol.ctypes.data, run.max_step,
-                        self.th.ctypes.data, n, self.m, nw, wk, wd, hist, hn,
+                        self.th.ctypes.data, n, self.m, nw, wk, hist, hn,
                         -1 if k_phase is None else k_phase, t_section, min(limit, CHUNK),
                         *self._bufs)
         if flag:
@@ -195,7 +185,7 @@ class NativeSteps:
 
     def _taken(self, run, watches: list, taken: int, code: int) -> list:
         """Move ``run`` and the watches' histories on; the quiet steps' interpolants."""
-        for c, (_, _, h) in enumerate(watches):
+        for c, (_, h) in enumerate(watches):
             h[:] = [(float(self.hist[4 * c + 2 * i]), float(self.hist[4 * c + 2 * i + 1]))
                     for i in range(int(self.hn[c]))]
         if not taken:
@@ -205,5 +195,6 @@ class NativeSteps:
         run.t_old, run.z_old, run.t, run.z, run._F = ts[-2], zs[-2], ts[-1], zs[-1], Fs[-1]
         if code == LOUD:
             run.g = self.G[: self.m * self.dop.k].tolist()
+            run.calm = self.C[: self.dop.k].tolist()
         quiet = taken - (code == LOUD)
         return [Dense(ts[i], ts[i + 1], zs[i], zs[i + 1], Fs[i]) for i in range(quiet)]

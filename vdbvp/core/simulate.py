@@ -41,14 +41,13 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
+from scipy.optimize import minimize_scalar
 
 from ..errors import ModelError, SimulationError, VdbvpError
 from .model import HybridSystem
 from .orbit import ISOLATION_TOL, Orbit, Segment, not_isolated
-from .pyfun import python_function
 from . import rk_native
-from .compiled import BuildError, CompileOptions, warn_fallback
+from .compiled import BuildError, CompileOptions, FastFunction, warn_fallback
 from .rk import TOO_SMALL, Dop853
 from .rk_native import NativeSteps
 
@@ -80,20 +79,25 @@ class SimOptions:
                              "[1, 1000] (events are only seen at sub-steps)")
 
 
-# Lie derivatives (d/dt and d2/dt2 of an event along a mode's field), compiled
-# once per numeric system: they decide events that start on their surface.
-_LIE = weakref.WeakKeyDictionary()
+# The mode's exits at its start: each val = direction * g and its first two Lie
+# derivatives (d/dt, d2/dt2 along the mode's field; they decide events that start
+# on their surface), in one buffered call; compiled once per numeric system.
+_STARTS = weakref.WeakKeyDictionary()
 
 
-def _lie_function(num, mode: str, event: str):
-    cache = _LIE.setdefault(num, {})
-    if (mode, event) not in cache:
+def _start_function(num, mode: str) -> FastFunction:
+    cache = _STARTS.setdefault(num, {})
+    if mode not in cache:
         s = num.system
-        d1 = ca.jtimes(s.events[event], s.y, s.modes[mode])
-        d2 = ca.jtimes(d1, s.y, s.modes[mode])
-        fn = ca.Function(f"lie_{event}_{mode}", [s.y, s.p], [ca.vertcat(d1, d2)])
-        cache[(mode, event)] = python_function(fn)
-    return cache[(mode, event)]
+        z = ca.SX.sym("z", num.n + num.nq)
+        g, d1, d2 = [], [], []
+        for tr in num.exits(mode):
+            g.append(tr.direction * s.events[tr.event])
+            d1.append(ca.jtimes(g[-1], s.y, s.modes[mode]))
+            d2.append(ca.jtimes(d1[-1], s.y, s.modes[mode]))
+        out = [ca.substitute(ca.vertcat(ca.SX(0, 1), *e), s.y, z[: num.n]) for e in (g, d1, d2)]
+        cache[mode] = FastFunction(ca.Function(f"start_{mode}", [z, s.p], out))
+    return cache[mode]
 
 
 # The DOP853 step of each mode's field on z = (y, quadratures) (the quadratures do
@@ -114,7 +118,6 @@ def _casadi(f) -> ca.Function:
     return getattr(f, "casadi", f)                  # python_function keeps its CasADi function
 
 
-QUIET_STEPS = 2000            # quiet steps per C call: Python (Ctrl-C) runs between calls
 _NATIVE = weakref.WeakKeyDictionary()
 
 
@@ -133,11 +136,6 @@ def _native(dop: Dop853, opt: SimOptions) -> NativeSteps | None:
     return built[opt.native]
 
 
-def exit_events(num, mode: str) -> list:
-    """The distinct events of the mode's exits, in the order of its transitions."""
-    return list(dict.fromkeys(tr.event for tr in num.exits(mode)))
-
-
 def _stepper(num, mode: str, m: int) -> Dop853:
     cache = _STEPPERS.setdefault(num, {})
     if (mode, m) not in cache:
@@ -145,10 +143,62 @@ def _stepper(num, mode: str, m: int) -> Dop853:
         z, p = ca.SX.sym("z", num.n + num.nq), ca.SX.sym("p", fn.numel_in(1))
         y = z[: num.n]
         field = ca.Function(f"field_{mode}", [z, p], [fn(y, p)])
-        g = [_casadi(num.event[e])(y, p) for e in exit_events(num, mode)]
+        # each exit's val = direction * g (< 0 inside), as the watches take it
+        g = [tr.direction * _casadi(num.event[tr.event])(y, p) for tr in num.exits(mode)]
         events = ca.Function(f"exits_{mode}", [z, p], [ca.vertcat(ca.SX(0, 1), *g)])
         cache[(mode, m)] = _dop853(field.serialize(), events.serialize(), m)
     return cache[(mode, m)]
+
+
+def _on_step(probe, i: int, j: int, c: float, d, before):
+    """f(t) for the root finders: entry j of the probe's output i (0: the exit events,
+    1: the state) at t, minus c, for t in the step d (its start included: there the
+    probe gives z_old itself); ``before(t)`` at earlier times (a bracket's left end)."""
+    x, out, t_old, h, evaluate = probe.ins[2], probe.outs[i], d.t_old, d.h, probe.evaluate
+
+    def f(t):
+        if t < t_old:
+            return before(t)
+        x[0] = (t - t_old) / h                      # the fraction as Dense takes it
+        evaluate()
+        return float(out[j]) - c
+    return f
+
+
+def _brent(f, a: float, b: float, fa: float, fb: float, xtol: float = 1e-15,
+           rtol: float = 4 * EPS, maxiter: int = 200) -> float:
+    """The root of f in [a, b] by Brent's method (Brent 1973, zeroin), given fa and
+    fb of opposite signs; to |bracket| < xtol + rtol |x| (scipy's brentq test). Here
+    and not scipy's brentq: that one evaluates both ends again and wraps f in a NaN
+    check, ~40 % of a root's cost when f is one buffered call."""
+    c, fc, d, e = a, fa, b - a, b - a
+    for _ in range(maxiter):
+        if (fb > 0) == (fc > 0):              # keep the root between b and c
+            c, fc, d, e = a, fa, b - a, b - a
+        if abs(fc) < abs(fb):                 # b the best estimate
+            a, b, c, fa, fb, fc = b, c, b, fb, fc, fb
+        tol, half = 0.5 * (xtol + rtol * abs(b)), 0.5 * (c - b)
+        if fb == 0 or abs(half) < tol:
+            return b
+        if abs(e) < tol or abs(fa) <= abs(fb):
+            d = e = half                      # bisection
+        else:
+            s = fb / fa
+            if a == c:                        # secant
+                p, q = 2 * half * s, 1 - s
+            else:                             # inverse quadratic interpolation
+                q, r = fa / fc, fb / fc
+                p = s * (2 * half * q * (q - r) - (b - a) * (r - 1))
+                q = (q - 1) * (r - 1) * (s - 1)
+            p, q = (p, -q) if p > 0 else (-p, q)
+            if 2 * p < min(3 * half * q - abs(tol * q), abs(e * q)):
+                e, d = d, p / q               # the interpolation step is accepted
+            else:
+                d = e = half
+        a, fa = b, fb
+        b += d if abs(d) > tol else (tol if half > 0 else -tol)
+        fb = f(b)
+    raise RuntimeError(f"Brent's method did not converge in {maxiter} iterations")
 
 
 class _Piece:
@@ -182,43 +232,38 @@ class _Watch:
     disarmed one cannot fire until val is clearly inside.
     """
 
-    def __init__(self, tr, fn, k: int, tol: float):
-        """``fn(z)``: the event at a state; ``k``: its place among the step's events."""
+    def __init__(self, tr, fn, k: int, m: int, tol: float):
+        """``fn(z)``: the event at a state; ``k``: its place among the step's events,
+        m samples each."""
         self.tr, self.fn, self.k, self.d, self.tol = tr, fn, k, tr.direction, tol
+        self.lo, self.hi = k * m, (k + 1) * m
         self.state, self.on_surface, self.t0 = ARMED, False, None
         self.hist = []                       # the last two (t, val) samples
 
     def val(self, z) -> float:
-        return self.d * self.g(z)
+        return self.d * float(self.fn(z)[0])
 
-    def g(self, z) -> float:
-        return float(self.fn(z)[0])
-
-    def vals(self, g: list, m: int) -> list:
-        """``val`` at a step's m sub-steps, from its events ``g`` (event by event)."""
-        d = self.d
-        return [d * v for v in g[self.k * m:(self.k + 1) * m]]
-
-    def feed(self, ts, vals, piece):
-        """Bracket (a, b) of the first firing among new samples (times and their
-        ``val``), or None."""
-        if self.state == ARMED and max(vals) < 0 and not self._peak(vals):
-            # the common step: armed, inside, no maximum to test for a touch; the
-            # loop below would only move the history on
-            self.hist = (self.hist + list(zip(ts[-2:], vals[-2:])))[-2:]
+    def feed(self, d, g: list, calm: list, piece):
+        """Bracket (a, b) of the first firing among the samples of the step ``d``, or
+        None; ``g``: the step's vals, event by event, ``calm``: its flags (rk.py)."""
+        vals = g[self.lo:self.hi]
+        if self.state == ARMED and calm[self.k] and not self._edge_peak(vals):
+            # the common step: armed, inside, no maximum to test for a touch; the loop
+            # in _feed would only move the history on, to the step's last two samples
+            # (at the times Dense.times gives)
+            m = len(vals)
+            last = [(d.t_old + (m - 1) * (d.h / m), vals[-2])] if m > 1 else self.hist[-1:]
+            self.hist = last + [(d.t, vals[-1])]
             return None
-        return self._feed(ts, vals, piece)
+        return self._feed(d.times(len(vals)), vals, piece)
 
-    def _peak(self, vals) -> bool:
-        """Would ``_feed`` test a touch: a sample at least both its neighbours (the
-        history's last two first)?"""
-        seq = [v for _, v in self.hist] + vals
-        a, b = seq[0], seq[1]
-        for c in seq[2:]:              # a plain loop: this runs at every step
-            if b >= a and b >= c:
-                return True
-            a, b = b, c
-        return False
+    def _edge_peak(self, vals) -> bool:
+        """A sample at least both its neighbours (``_feed`` would test a touch) that the
+        step's calm flag does not see: the history's last, or the step's first."""
+        hist, a = self.hist, self.hist[-1][1]
+        if len(hist) == 2 and a >= hist[0][1] and a >= vals[0]:
+            return True
+        return len(vals) > 1 and vals[0] >= a and vals[0] >= vals[1]
 
     def _feed(self, ts, vals, piece):
         for t, v in zip(ts, vals):
@@ -286,11 +331,12 @@ class Simulator:
         """Watches of the mode's exits; (watches, exit) where exit is a transition
         that ends the mode at t0 itself, or None."""
         num, p, tol = self.num, self.p, self.options.event_tol
-        watches, order = [], exit_events(num, mode)
-        for tr in num.exits(mode):
+        watches = []
+        v0s, d1s, d2s = (v.tolist() for v in _start_function(num, mode)(z0, p))
+        for k, tr in enumerate(num.exits(mode)):
             fn = num.event[tr.event]
-            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), order.index(tr.event), tol)
-            v0 = w.val(z0)
+            w = _Watch(tr, lambda z, fn=fn: fn(z[: self.n], p), k, self.options.substeps, tol)
+            v0 = v0s[k]
             w.hist, w.t0 = [(t0, v0)], t0
             if v0 < -tol:
                 pass
@@ -299,8 +345,7 @@ class Simulator:
             elif v0 > tol:
                 return watches, tr                      # entered outside: leaves at once
             else:
-                d1, d2 = tr.direction * np.asarray(
-                    _lie_function(num, mode, tr.event)(z0[: self.n], p)).ravel()
+                d1, d2 = d1s[k], d2s[k]
                 out = d1 if abs(d1) > tol else d2 if abs(d2) > tol else 0.0
                 if out > 0:
                     return watches, tr                  # on the surface, moving out
@@ -317,19 +362,19 @@ class Simulator:
         """
         num, p, opt, k = self.num, self.p, self.options, self.k_phase
         piece = piece or _Piece(z0, t0)
+        m = opt.substeps
+        method = _stepper(num, mode, m)
         watches, at_once = self._watches(mode, t0, z0, disarm)
         if at_once is not None:
             return t0, np.array(z0), at_once, piece
-        m = opt.substeps
-        dop = _stepper(num, mode, m)
-        run, native = dop.start(t0, z0, p, opt.rtol, opt.atol, opt.max_step), _native(dop, opt)
+        run, native = method.start(t0, z0, p, opt.rtol, opt.atol, opt.max_step), \
+            _native(method, opt)
         taken = 0
         while taken < opt.max_steps_per_mode:
             t_old = run.t
             if native is not None and all(w.state == ARMED for w in watches):
-                quiet, code = native.advance(run, [(w.k, w.d, w.hist) for w in watches], k,
-                                             t_section,
-                                             min(QUIET_STEPS, opt.max_steps_per_mode - taken))
+                quiet, code = native.advance(run, [(w.k, w.hist) for w in watches], k,
+                                             t_section, opt.max_steps_per_mode - taken)
                 for d in quiet:
                     piece.add(d.t, d)
                 taken += len(quiet)
@@ -347,32 +392,43 @@ class Simulator:
             piece.add(run.t, interp)
             # the events' signs on a sub-grid of the step: a short excursion out of
             # the mode (a brief stick exit, say) can start and end within one step
-            sub = interp.times(m)
             hits = []
-            # the piece at t, straight from this step where t is in it (what the piece
-            # would pick too): the root finders' hot path
-            at = (lambda t, d=interp: d(t) if t > d.t_old else piece(t))  # noqa: E731
             for w in watches:
                 try:
-                    br = w.feed(sub, w.vals(run.g, m), piece)
+                    br = w.feed(interp, run.g, run.calm, piece)
                 except _Degenerate as exc:
                     raise SimulationError(
                         f"degenerate point: mode {mode!r} resumed after a zero-length excursion "
                         f"at t = {t0:.15g}, but event {exc.event} left it at t = {exc.t:.15g} "
                         f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
                 if br is not None:
-                    hits.append((self._root(lambda t, w=w: w.g(at(t)), *br), w.tr))
+                    f = _on_step(method.probe(interp, p), 0, w.k, 0.0, interp,
+                                 lambda t, w=w: w.val(piece(t)))
+                    hits.append((self._root(f, *br), w.tr))
             # the section: the phase (time itself if autonomous) reaching t_section
-            if (run.z[k] if k is not None else run.t) >= t_section:
-                hits.append((self._root(lambda t: (at(t)[k] if k is not None else t)
-                                        - t_section, t_old, run.t), None))
+            if k is None and run.t >= t_section:
+                hits.append((self._root(lambda t: t - t_section, t_old, run.t), None))
+            elif k is not None and run.z[k] >= t_section:
+                f = _on_step(method.probe(interp, p), 1, k, t_section, interp,
+                             lambda t: piece(t)[k] - t_section)
+                hits.append((self._root(f, t_old, run.t), None))
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
                 piece.breaks[-1] = t_hit
-                return t_hit, piece(t_hit), tr, piece
+                return t_hit, self._state_at(method.probe(interp, p), interp, t_hit, piece), \
+                    tr, piece
         raise SimulationError(f"mode {mode!r} from t = {t0:.15g} took more than "
                               f"{opt.max_steps_per_mode} steps at {self._where()}; "
                               "try a larger SimOptions.max_step or looser rtol")
+
+    @staticmethod
+    def _state_at(probe, d, t: float, piece) -> np.ndarray:
+        """The state at t, through the probe if t is in the step d (one buffered call
+        instead of the interpolant in numpy)."""
+        if t < d.t_old:
+            return piece(t)
+        probe.ins[2][0] = (t - d.t_old) / d.h
+        return probe.evaluate()[1].copy()
 
     @staticmethod
     def _root(f, a: float, b: float) -> float:
@@ -383,7 +439,7 @@ class Simulator:
             return a
         if fb == 0 or fa * fb > 0:   # exact zero at the end, or touched within rounding
             return b
-        return brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
+        return _brent(f, a, b, fa, fb)
 
     # ---- one forcing period
     def run_period(self, y0: np.ndarray, mode: str | None = None, t0: float = 0.0,
@@ -627,7 +683,8 @@ class _Reference:
         for k, s in enumerate(self.segments):
             if s.mode == mode and s.t_start - time_tol <= t < s.t_end:
                 zr = np.asarray(s.dense(t), float)
-                if np.max(np.abs(zr[:n] - z[:n])) > JOIN_TOL * max(1.0, np.max(np.abs(z[:n]))):
+                # ndarray.max, not np.max: the wrapper costs more than the 2-state max
+                if np.abs(zr[:n] - z[:n]).max() > JOIN_TOL * max(1.0, np.abs(z[:n]).max()):
                     return None
                 off = np.concatenate([np.zeros(n), z[n:] - zr[n:]])
                 first = replace(s, t_start=t, dense=_Offset(s.dense, off))
