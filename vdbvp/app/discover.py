@@ -144,19 +144,18 @@ def brackets(grid: TypeGrid, periodic_x: bool, unknown: bool = False) -> list:
 def crossed(curves: list, br: Bracket, period_x: float | None) -> bool:
     """Does any computed curve (list of (x, y) arrays) cross the bracket segment?"""
     (x1, y1), (x2, y2) = br.a, br.b
-    for x, y in curves:
-        for k in range(len(x) - 1):
-            px, py, qx, qy = x[k], y[k], x[k + 1], y[k + 1]
-            if period_x and abs(qx - px) > period_x / 2:
-                continue                  # the wrap of a periodic coordinate
-            if br.axis == "x" and (py - y1) * (qy - y1) <= 0 and py != qy:
-                xc = px + (y1 - py) * (qx - px) / (qy - py)
-                if min(x1, x2) <= xc <= max(x1, x2):
-                    return True
-            elif br.axis == "y" and (px - x1) * (qx - x1) <= 0 and px != qx:
-                yc = py + (x1 - px) * (qy - py) / (qx - px)
-                if min(y1, y2) <= yc <= max(y1, y2):
-                    return True
+    for xy in curves:
+        x, y = np.asarray(xy[0], float), np.asarray(xy[1], float)
+        # an x bracket meets a step where its y passes y1, a y bracket where its x passes x1
+        a, b, at, lo, hi = ((x, y, y1, min(x1, x2), max(x1, x2)) if br.axis == "x" else
+                            (y, x, x1, min(y1, y2), max(y1, y2)))
+        step = ((b[:-1] - at) * (b[1:] - at) <= 0) & (b[:-1] != b[1:])
+        if period_x:
+            step &= ~(np.abs(x[1:] - x[:-1]) > period_x / 2)   # the wrap of a periodic x
+        a0, a1, b0, b1 = a[:-1][step], a[1:][step], b[:-1][step], b[1:][step]
+        c = a0 + (at - b0) * (a1 - a0) / (b1 - b0)
+        if np.any((lo <= c) & (c <= hi)):
+            return True
     return False
 
 
@@ -230,23 +229,27 @@ class PlaneGeometry:
     def distance(self, x, y, curve_xy) -> float:
         """Distance from (x, y) to a curve's polyline, in units of the plane's box
         (steps of a curve can be long: its points alone are not enough)."""
-        cx, cy = curve_xy
-        dx = cx - x
+        return float(self.distances(np.array([x]), np.array([y]), curve_xy)[0])
+
+    def distances(self, x, y, curve_xy) -> np.ndarray:
+        """:meth:`distance` of each point (x[i], y[i]), as one array computation."""
+        cx, cy = (np.asarray(c, float) for c in curve_xy)
+        dx = cx - np.asarray(x, float)[:, None]
         if self.period_x:
             dx = (dx + self.period_x / 2) % self.period_x - self.period_x / 2
-        ax, ay = dx / self.wx, (cy - y) / self.wy           # curve relative to the point
-        bx, by = np.diff(ax), np.diff(ay)
+        ax = dx / self.wx                                    # curve relative to the point
+        ay = (cy - np.asarray(y, float)[:, None]) / self.wy
+        bx, by = np.diff(ax, axis=1), np.diff(ay, axis=1)
         seg2 = bx * bx + by * by
         ok = (seg2 > 0) & (np.abs(bx) < 0.5)               # no segment across the wrap
-        lam = np.clip(-(ax[:-1] * bx + ay[:-1] * by) / np.where(ok, seg2, 1.0), 0.0, 1.0)
-        d_seg = np.hypot(ax[:-1] + lam * bx, ay[:-1] + lam * by)[ok]
+        lam = np.clip(-(ax[:, :-1] * bx + ay[:, :-1] * by) / np.where(ok, seg2, 1.0), 0.0, 1.0)
+        d_seg = np.where(ok, np.hypot(ax[:, :-1] + lam * bx, ay[:, :-1] + lam * by), np.inf)
         d_pts = np.hypot(ax, ay)
-        return float(min(d_pts.min(), d_seg.min() if d_seg.size else np.inf))
+        return np.minimum(d_pts.min(axis=1), d_seg.min(axis=1, initial=np.inf))
 
     def duplicate(self, new, curves, tol: float = ON_CURVE) -> bool:
         """Do most points of ``new`` lie on one curve already found?"""
-        return any(np.mean([self.distance(a, b, c) < tol for a, b in zip(*new)]) > 0.5
-                   for c in curves)
+        return any(np.mean(self.distances(*new, c) < tol) > 0.5 for c in curves)
 
 
 FINE_ROUNDS = 3            # rounds of walks on the verification grid's unexplained brackets
