@@ -511,8 +511,13 @@ def _shade(ax, rmap, colors: dict) -> dict:
         mask = (img == k).astype(float)
         if not mask.any():
             continue
+        # its bounding box and one pixel around: beyond, no contour
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        r = slice(max(rows[0] - 1, 0), rows[-1] + 2)
+        c = slice(max(cols[0] - 1, 0), cols[-1] + 2)
         color = colors.get(kind, "#eeeeee")
-        out[kind] = cs = ax.contourf(X, Y, mask, levels=[0.5, 1.5], colors=[color], zorder=0)
+        out[kind] = cs = ax.contourf(X[c], Y[r], mask[r, c], levels=[0.5, 1.5], colors=[color],
+                                     zorder=0)
         cs.set_edgecolor(color)
         cs.set_linewidth(0.4)
         if near is not None:     # a type change no computed curve explains: a thin line
@@ -603,16 +608,21 @@ def _region_label(crowd: Crowd, rmap, kind: str, mask: np.ndarray):
     """A region's name at the points deepest inside it (in display distance)."""
     ny, nx = mask.shape
     a = crowd.area
-    depth = ndimage.distance_transform_edt(np.pad(mask, 1),
+    # on the region's bounding box (padded with background: the same depths, as all
+    # beyond it is background too), not the whole raster
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    j0, i0 = rows[0], cols[0]
+    box = mask[j0: rows[-1] + 1, i0: cols[-1] + 1]
+    depth = ndimage.distance_transform_edt(np.pad(box, 1),
                                            sampling=(a.height / ny, a.width / nx))[1:-1, 1:-1]
     xc, yc = rmap.centres()
+    jj, ii = np.ogrid[:box.shape[0], :box.shape[1]]
     pts = []
     for _ in range(12):
         j, i = np.unravel_index(np.argmax(depth), depth.shape)
         if depth[j, i] <= 0:
             break
-        pts.append(crowd.to_px(xc[i], yc[j])[0])
-        jj, ii = np.ogrid[:ny, :nx]
+        pts.append(crowd.to_px(xc[i0 + i], yc[j0 + j])[0])
         depth[((jj - j) * a.height / ny) ** 2 + ((ii - i) * a.width / nx) ** 2
               <= (0.5 * depth[j, i]) ** 2] = 0
     placed = None
