@@ -87,6 +87,9 @@ class Manifold:
     monitors: list = field(default_factory=list)
     describe: Callable | None = None                # index -> equation name
     weights: np.ndarray | None = None               # of the arclength norm (default: ones)
+    # (q, values): symbols of F held at values (F is continued at q = values); manifolds
+    # that differ only in them share the symbolic Jacobian
+    constants: tuple | None = None
 
 
 @dataclass

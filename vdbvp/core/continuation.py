@@ -62,11 +62,15 @@ class Continuation:
                 f"({', '.join(self.free) or 'none'})")
         self.p_sym_free = ca.SX.sym("pfree", len(self.free))
         self.fixed = {k: _wrapped(sysm, k, v) for k, v in self.fixed.items()}
+        names = sysm.parameter_names
+        # the fixed parameters as symbols held at their values (Manifold.constants): a
+        # discovery continues one signature at many fixed values
+        held = [n for n in names if n not in self.free]
+        p_held = ca.SX.sym("pfixed", len(held))
         p_full = ca.vertcat(*[self.p_sym_free[self.free.index(n)] if n in self.free
-                              else self.fixed[n] for n in sysm.parameter_names])
+                              else p_held[held.index(n)] for n in names])
         # p_full in numpy for params_of: a CasADi call from Python costs more than a
         # step's Newton iteration
-        names = sysm.parameter_names
         self._p_base = np.array([np.nan if n in self.free else self.fixed[n] for n in names])
         self._p_free = np.array([names.index(n) for n in self.free], int)
         self.u_sym = ca.vertcat(bvp.w_sym, self.p_sym_free)
@@ -80,7 +84,8 @@ class Continuation:
         periodic = {v.name: v.domain.period for v in sysm.parameters
                     if isinstance(v.domain, Periodic) and v.name in self.free}
         self.manifold = Manifold(self.u_sym, G(bvp.w_sym, p_full), coords, dict(self.boxes or {}),
-                                 periodic, [], describe, self._weights())
+                                 periodic, [], describe, self._weights(),
+                                 (p_held, [self.fixed[n] for n in held]))
         self.atlas = Atlas(self.manifold, self.options, self.corrector, self.locator)
         self._node_margins = node_margins(bvp)
         self._cache = {}

@@ -65,7 +65,8 @@ class ArclengthSystem:
         self.N, self.manifold, self.native = N, manifold, native
         self.weights = np.ones(N) if manifold.weights is None else np.asarray(manifold.weights)
         # u and F may be an equal earlier manifold's: the symbols of g and its Jacobian
-        self.u, self._F, self.par, self.g, self._jac = _arclength_symbols(u, F, self.weights)
+        self.u, self._F, self.par, self.g, self._jac = _arclength_symbols(
+            u, F, self.weights, manifold.constants)
         self.G = ca.Function("G", [self.u, self.par], [self.g])
         self.JG = ca.Function("JG", [self.u, self.par], [self._jac])
         self._JF = None                      # only the singular tangent needs it
@@ -190,27 +191,44 @@ class ArclengthSystem:
         return t / norm
 
 
-SHARED_SYSTEMS = 16          # arclength systems kept for equal manifolds
+SHARED_SYSTEMS = 32          # arclength systems kept for equal manifolds
 _SHARED: OrderedDict = OrderedDict()
 
 
-def _arclength_symbols(u, F, weights: np.ndarray) -> tuple:
+def _arclength_symbols(u, F, weights: np.ndarray, constants=None) -> tuple:
     """(u, F, par, g, dg/du) of G = [F; t.W(u - u_pred)]. The Jacobian costs ~60 ms
     (its arclength row is dense), and a discovery continues the same problem many
     times: a manifold whose F has the same algorithm (CasADi's serialisation of it,
-    constants included) and the same weights takes the symbols made for the first."""
-    key = hashlib.sha256(ca.Function("F", [u], [F]).serialize().encode()
+    constants included) and the same weights takes the symbols made for the first.
+    ``constants`` (q, values): F's symbols q are held at values, substituted after
+    the cache, so that manifolds differing only in them share one Jacobian."""
+    q = constants[0] if constants else ca.SX(0, 1)
+    key = hashlib.sha256(ca.Function("F", [u, q], [F]).serialize().encode()
                          + np.asarray(weights, float).tobytes()).digest()
     hit = _SHARED.pop(key, None)
     if hit is None:
         N = u.numel()
         up, tp = ca.SX.sym("u_pred", N), ca.SX.sym("t", N)
         g = ca.vertcat(F, ca.dot(tp * ca.DM(weights), u - up))
-        hit = (u, F, ca.vertcat(up, tp), g, ca.jacobian(g, u))
+        hit = (u, F, ca.vertcat(up, tp), g, ca.jacobian(g, u), q)
     _SHARED[key] = hit                      # most recent last
     if len(_SHARED) > SHARED_SYSTEMS:
         _SHARED.popitem(last=False)
-    return hit
+    u, F, par, g, jac, q = hit
+    if q.numel():
+        F, g, jac = _held(u, par, F, g, jac, q, constants[1])
+    return u, F, par, g, jac
+
+
+def _held(u, par, F, g, jac, q, values) -> tuple:
+    """F, g and the Jacobian at q = values. Substituting gives the graph built with the
+    values as constants (simplified alike, up to exact sign moves), except where a
+    value cancels a term (a zero factor): there the Jacobian of the constants has
+    fewer nonzeros, and it is taken itself."""
+    F, g, jac = ca.substitute([F, g, jac], [q], [ca.DM(values)])
+    if ca.Function("g", [u, par], [g]).sparsity_jac(0, 0) != jac.sparsity():
+        jac = ca.jacobian(g, u)
+    return F, g, jac
 
 
 class Corrector(abc.ABC):
