@@ -155,7 +155,7 @@ class Floquet:
     def max_modulus(self) -> float | None:
         if not self.ok:
             return None
-        return float(np.max(np.abs(self.multipliers))) if self.multipliers.size else 0.0
+        return float(np.abs(self.multipliers).max()) if self.multipliers.size else 0.0
 
     @property
     def stable(self) -> bool | None:
@@ -759,10 +759,10 @@ def bifurcation_functions(fl: Floquet) -> dict:
     """
     if not fl.ok:
         return {name: math.nan for name in ("stability", "FP", "PD", "NS")}
-    mu = fl.multipliers
+    mu, prod = fl.multipliers, np.multiply.reduce      # np.prod without its wrapper
     pairs = [mu[i] * mu[j] - 1 for i in range(len(mu)) for j in range(i + 1, len(mu))]
-    return {"stability": fl.max_modulus - 1, "FP": float(np.prod(mu - 1).real),
-            "PD": float(np.prod(mu + 1).real), "NS": float(np.prod(pairs).real)}
+    return {"stability": fl.max_modulus - 1, "FP": float(prod(mu - 1).real),
+            "PD": float(prod(mu + 1).real), "NS": float(prod(np.array(pairs, complex)).real)}
 
 
 def stability_change(a: Floquet, b: Floquet) -> bool | None:

@@ -29,6 +29,7 @@ CACHE_SIZE = 4096            # points kept (a few KB each); a branch has a few t
 MONITORS = {"stability": (PointKind.ST, "stability: max |mu| - 1"),
             "PD": (PointKind.PD, "period doubling: det(P + I)"),
             "NS": (PointKind.NS, "Neimark-Sacker: prod(mu_i mu_j - 1)")}
+_ORDER = {name: i for i, name in enumerate(MONITORS)}
 
 
 class Stability:
@@ -36,31 +37,40 @@ class Stability:
 
     def __init__(self, continuation, method: str = "collocation"):
         self.c, self.method = continuation, method
-        self._cache: OrderedDict = OrderedDict()
+        self._cache: OrderedDict = OrderedDict()     # u bytes -> [Floquet, test functions]
         self.computed = 0            # multiplier computations done (not cache hits)
         self.seconds = 0.0
 
-    def at(self, u: np.ndarray) -> Floquet:
+    def _entry(self, u: np.ndarray) -> list:
         key = np.asarray(u, float).tobytes()
-        fl = self._cache.get(key)
-        if fl is None:
+        hit = self._cache.get(key)
+        if hit is None:
             t0 = time.perf_counter()
             fl = floquet(self.c.solution(np.asarray(u, float)), self.method)
             self.seconds += time.perf_counter() - t0
             self.computed += 1
-            self._cache[key] = fl
+            hit = self._cache[key] = [fl, None]
             if len(self._cache) > CACHE_SIZE:
                 self._cache.popitem(last=False)
-        return fl
+        return hit
+
+    def at(self, u: np.ndarray) -> Floquet:
+        return self._entry(u)[0]
 
     def function(self, name: str, u: np.ndarray) -> float:
         """A test function at u (NaN when the multipliers are unknown)."""
+        if name in MONITORS:
+            return self.functions(u)[_ORDER[name]]
         return _banded(bifurcation_functions(self.at(u))[name])
 
     def functions(self, u: np.ndarray) -> list:
-        """Every test function of MONITORS at u, in its order (one evaluation)."""
-        f = bifurcation_functions(self.at(u))
-        return [_banded(f[name]) for name in MONITORS]
+        """Every test function of MONITORS at u, in its order (one evaluation per point:
+        the monitors ask at every point, a location again at its points)."""
+        hit = self._entry(u)
+        if hit[1] is None:
+            f = bifurcation_functions(hit[0])
+            hit[1] = [_banded(f[name]) for name in MONITORS]
+        return hit[1]
 
     def watch(self, names=tuple(MONITORS)) -> None:
         """Add the non-terminal monitors ``names`` (keys of MONITORS) to the continuation;
