@@ -360,10 +360,9 @@ class Simulator:
         Returns (t_hit, z_hit, transition or None for the section, piece);
         ``piece`` (the dense output) is extended if given.
         """
-        num, p, opt, k = self.num, self.p, self.options, self.k_phase
+        num, p, opt = self.num, self.p, self.options
         piece = piece or _Piece(z0, t0)
-        m = opt.substeps
-        method = _stepper(num, mode, m)
+        method = _stepper(num, mode, opt.substeps)
         watches, at_once = self._watches(mode, t0, z0, disarm)
         if at_once is not None:
             return t0, np.array(z0), at_once, piece
@@ -371,47 +370,14 @@ class Simulator:
             _native(method, opt)
         taken = 0
         while taken < opt.max_steps_per_mode:
-            t_old = run.t
-            if native is not None and all(w.state == ARMED for w in watches):
-                quiet, code = native.advance(run, [(w.k, w.hist) for w in watches], k,
-                                             t_section, opt.max_steps_per_mode - taken)
-                for d in quiet:
-                    piece.add(d.t, d)
-                taken += len(quiet)
-                if code == rk_native.QUIET:
-                    continue
-                msg = TOO_SMALL if code == rk_native.TOO_SMALL else None
-                t_old = run.t if msg else run.t_old
-            else:
-                msg = run.step()
-            taken += 1
-            if msg is not None:
-                raise SimulationError(f"integration failed in mode {mode!r} at t = {t_old:.15g} "
-                                      f"({msg}) at {self._where()}; try looser SimOptions.rtol")
+            n, t_old = self._advance(run, native, watches, piece, t_section,
+                                     opt.max_steps_per_mode - taken, mode)
+            taken += n
+            if t_old is None:
+                continue                         # only quiet steps this time
             interp = run.dense()
             piece.add(run.t, interp)
-            # the events' signs on a sub-grid of the step: a short excursion out of
-            # the mode (a brief stick exit, say) can start and end within one step
-            hits = []
-            for w in watches:
-                try:
-                    br = w.feed(interp, run.g, run.calm, piece)
-                except _Degenerate as exc:
-                    raise SimulationError(
-                        f"degenerate point: mode {mode!r} resumed after a zero-length excursion "
-                        f"at t = {t0:.15g}, but event {exc.event} left it at t = {exc.t:.15g} "
-                        f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
-                if br is not None:
-                    f = _on_step(method.probe(interp, p), 0, w.k, 0.0, interp,
-                                 lambda t, w=w: w.val(piece(t)))
-                    hits.append((self._root(f, *br), w.tr))
-            # the section: the phase (time itself if autonomous) reaching t_section
-            if k is None and run.t >= t_section:
-                hits.append((self._root(lambda t: t - t_section, t_old, run.t), None))
-            elif k is not None and run.z[k] >= t_section:
-                f = _on_step(method.probe(interp, p), 1, k, t_section, interp,
-                             lambda t: piece(t)[k] - t_section)
-                hits.append((self._root(f, t_old, run.t), None))
+            hits = self._hits(method, run, watches, piece, t_old, t_section, mode, t0)
             if hits:
                 t_hit, tr = min(hits, key=lambda h: h[0])
                 piece.breaks[-1] = t_hit
@@ -420,6 +386,55 @@ class Simulator:
         raise SimulationError(f"mode {mode!r} from t = {t0:.15g} took more than "
                               f"{opt.max_steps_per_mode} steps at {self._where()}; "
                               "try a larger SimOptions.max_step or looser rtol")
+
+    def _advance(self, run, native, watches, piece, t_section: float, budget: int, mode: str):
+        """Up to the next step to look at: with ``native`` (and every watch armed) the
+        quiet steps before it in C, added to ``piece``. Returns (steps taken, the time
+        the step to look at starts), that time None if there is none yet."""
+        t_old, taken = run.t, 0
+        if native is not None and all(w.state == ARMED for w in watches):
+            quiet, code = native.advance(run, [(w.k, w.hist) for w in watches], self.k_phase,
+                                         t_section, budget)
+            for d in quiet:
+                piece.add(d.t, d)
+            taken = len(quiet)
+            if code == rk_native.QUIET:
+                return taken, None
+            msg = TOO_SMALL if code == rk_native.TOO_SMALL else None
+            t_old = run.t if msg else run.t_old
+        else:
+            msg = run.step()
+        if msg is not None:
+            raise SimulationError(f"integration failed in mode {mode!r} at t = {t_old:.15g} "
+                                  f"({msg}) at {self._where()}; try looser SimOptions.rtol")
+        return taken + 1, t_old
+
+    def _hits(self, method, run, watches, piece, t_old: float, t_section: float, mode, t0):
+        """The exits (time, transition) and the section (time, None) within the step
+        ``run`` just took (from t_old), from its events' signs on a sub-grid: a short
+        excursion out of the mode (a brief stick exit, say) can start and end within
+        one step."""
+        p, k, interp = self.p, self.k_phase, piece.interps[-1]
+        hits = []
+        for w in watches:
+            try:
+                br = w.feed(interp, run.g, run.calm, piece)
+            except _Degenerate as exc:
+                raise SimulationError(
+                    f"degenerate point: mode {mode!r} resumed after a zero-length excursion "
+                    f"at t = {t0:.15g}, but event {exc.event} left it at t = {exc.t:.15g} "
+                    f"(value {exc.v:.3g}) at {self._where()}; perturb the parameters by ~1e-9")
+            if br is not None:
+                f = _on_step(method.probe(interp, p), 0, w.k, 0.0, interp,
+                             lambda t, w=w: w.val(piece(t)))
+                hits.append((self._root(f, *br), w.tr))
+        if k is None and interp.t >= t_section:
+            hits.append((self._root(lambda t: t - t_section, t_old, interp.t), None))
+        elif k is not None and interp.z[k] >= t_section:
+            f = _on_step(method.probe(interp, p), 1, k, t_section, interp,
+                         lambda t: piece(t)[k] - t_section)
+            hits.append((self._root(f, t_old, interp.t), None))
+        return hits
 
     @staticmethod
     def _state_at(probe, d, t: float, piece) -> np.ndarray:
