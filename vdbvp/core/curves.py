@@ -29,12 +29,13 @@ from .admissibility import MarginKind
 from .atlas import AtlasOptions
 from .bvp import SignatureProblem, discretize
 from .collocation import Collocation
+from .compiled import CompileOptions
 from .conditions import (Condition, adding_sliding, crossing_sliding, grazing_sliding,
                          switching_sliding, zero_drift)
 from .continuation import Continuation
 from .model import HybridSystem, Periodic
 from .results import Branch, PointKind, StopReason
-from .simulate import periodic_orbit
+from .simulate import SimOptions, periodic_orbit
 from .stability import stability_for
 
 
@@ -63,6 +64,9 @@ class Numerics:
     atlas: AtlasOptions = AtlasOptions()
     corrector: object = None          # a Corrector or its name; None: IPOPT
     locator: object = None            # an EventLocator; None: Illinois regula falsi
+    # the start orbit's simulation; its quiet steps in C (the same orbit to the bit,
+    # ~2x faster; a mode's C loop is built once per machine, ~0.3 s)
+    simulation: SimOptions = SimOptions(native=CompileOptions(functions=True))
 
 
 @dataclass(frozen=True)
@@ -156,7 +160,7 @@ def locate(system: HybridSystem, spec: CurveSpec, numerics: Numerics = Numerics(
     """Steps 1-2 of the module docstring: simulate, walk in ``spec.locate`` to the
     first vanishing margin, and name the condition there."""
     t0 = time.perf_counter()
-    orbit = periodic_orbit(system, spec.start)
+    orbit = periodic_orbit(system, spec.start, numerics.simulation)
     problem = SignatureProblem.for_orbit(orbit)
     one, sol, located = _walk(system, problem, orbit, spec, numerics, progress)
     kind, cond, split = _condition(one, located, spec)
