@@ -42,8 +42,8 @@ PAPER_RUNS = ("fig2", "fig3", "fig4", "fig5", "fig6", "fig7", "fig8", "fig9", "f
 # seconds of one task (a panel, or the whole file) measured with --workers 2
 # (2026-12-13, docs/reproduction.md): the tasks go to the engine longest first, so that
 # the workers finish together; only the order matters
-TASK_SECONDS = {"fig5": 26, "fig3": 22, "fig10": 19, "fig7": 17, "fig6": 14.5, "fig4": 6.9,
-                "fig8": 6.8, "fig9": 5.7, "fig2": 1.5}
+TASK_SECONDS = {"fig5": 10.7, "fig3": 9.2, "fig4": 8.6, "fig10": 8.4, "fig7": 8.2,
+                "fig6": 7.3, "fig8": 6.1, "fig9": 5.4, "fig2": 1.5}
 
 
 def _task(item):
