@@ -20,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.layout_engine import TightLayoutEngine  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
@@ -90,6 +91,13 @@ def save(fig, paths: list) -> list:
     return paths
 
 
+def tight_layout(fig, rect=(0, 0, 1, 1)) -> None:
+    """``fig.tight_layout``, but leaving the figure without a layout engine: with one
+    (even the placeholder that tight_layout leaves), savefig draws the figure an
+    extra time before drawing it into the file."""
+    TightLayoutEngine(rect=rect).execute(fig)
+
+
 # ------------------------------------------------------------------ orbits
 @dataclass
 class OrbitAxes:
@@ -158,7 +166,7 @@ def orbit_grid_figure(items: list, title: str | None = None):
     if title:
         fig.suptitle(title, fontsize=12)
     room = _mode_legend(fig, [o for o, _, _ in items], rows_per == 2)
-    fig.tight_layout(rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
+    tight_layout(fig, rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
     _place_orbit_labels(fig, pending)
     return fig
 
@@ -359,7 +367,7 @@ def plane_figure(record: dict, out_dir) -> PlaneDrawing:
     art = draw_plane(ax, record, out_dir, colors)
     ax.legend(handles=legend_handles([art], colors), loc="upper left",
               bbox_to_anchor=(1.02, 1.0), borderaxespad=0, fontsize=8, frameon=False)
-    fig.tight_layout()
+    tight_layout(fig)
     return PlaneDrawing(fig, [art], label_plane(art, fig.canvas.get_renderer()))
 
 
@@ -369,7 +377,7 @@ def panels_figure(records: list, dirs: list, title: str) -> PlaneDrawing:
     arts = [draw_plane(ax, rec, d, colors) for ax, rec, d in zip(axes[0], records, dirs)]
     room = bottom_legend(fig, legend_handles(arts, colors))
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
+    tight_layout(fig, rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
     renderer = fig.canvas.get_renderer()
     return PlaneDrawing(fig, arts, [c for art in arts for c in label_plane(art, renderer)])
 
@@ -714,7 +722,7 @@ def plot_sweep(cfg, per_slice: list, surfaces: list, chains: list, path, path_3d
     fig.colorbar(sm, ax=ax, label=label[sw.parameter])
     fig3.colorbar(sm, ax=ax3, label=label[sw.parameter], shrink=0.6, pad=0.1)
     for f, p in ((fig, path), (fig3, path_3d)):
-        f.tight_layout()
+        tight_layout(f)
         with atomic_path(p) as tmp:
             f.savefig(tmp, dpi=110, format="png")
         plt.close(f)
