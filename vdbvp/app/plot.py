@@ -94,8 +94,25 @@ def save(fig, paths: list) -> list:
 def tight_layout(fig, rect=(0, 0, 1, 1)) -> None:
     """``fig.tight_layout``, but leaving the figure without a layout engine: with one
     (even the placeholder that tight_layout leaves), savefig draws the figure an
-    extra time before drawing it into the file."""
-    TightLayoutEngine(rect=rect).execute(fig)
+    extra time before drawing it into the file. Each axes is measured once: with a
+    ``rect`` matplotlib measures all of them twice, at the same positions."""
+    for ax in fig.axes:
+        ax.get_tightbbox = _measured_once(ax.get_tightbbox)
+    try:
+        TightLayoutEngine(rect=rect).execute(fig)
+    finally:
+        for ax in fig.axes:
+            del ax.get_tightbbox         # the method again
+
+
+def _measured_once(get_tightbbox):
+    box = []
+
+    def measured(*args, **kwargs):
+        if not box:
+            box.append(get_tightbbox(*args, **kwargs))
+        return box[0]
+    return measured
 
 
 # ------------------------------------------------------------------ orbits

@@ -22,6 +22,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from ..core.results import PointKind  # noqa: E402
 from ..io import atomic_path  # noqa: E402
+from .plot import tight_layout  # noqa: E402
 
 STYLES = {"true": "-", "false": "--", "": ":"}
 STYLE_NAMES = {"true": "stable", "false": "unstable", "": "stability unknown"}
@@ -52,7 +53,7 @@ def plot_families(record: dict, out_dir, path, title: str = "") -> None:
         axes[-1, j].set_xlabel(fam["parameter"])
     if title:
         fig.suptitle(title, fontsize=12)
-    fig.tight_layout()
+    tight_layout(fig)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
 from ..io import atomic_path  # noqa: E402
+from .plot import tight_layout  # noqa: E402
 
 GREEK = {"phi": "φ", "eps": "ε", "alpha": "α", "beta": "β", "gamma": "γ", "omega": "ω",
          "mu": "μ", "theta": "θ"}
@@ -56,7 +57,7 @@ def plot_optimum(scan, optima: dict, path, title: str, periodic: dict) -> None:
     ax.set_title(title, fontsize=10, pad=14)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=8,
               frameon=False)
-    fig.tight_layout()
+    tight_layout(fig)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
