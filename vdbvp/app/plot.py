@@ -533,7 +533,7 @@ def _shade(ax, rmap, colors: dict) -> dict:
     near = np.pad(near_curves(rmap), 1, mode="edge") if rmap.mixed else None
     out = {}
     for k, kind in enumerate(rmap.kinds):
-        mask = (img == k).astype(float)
+        mask = img == k
         if not mask.any():
             continue
         # its bounding box and one pixel around: beyond, no contour
@@ -541,13 +541,13 @@ def _shade(ax, rmap, colors: dict) -> dict:
         r = slice(max(rows[0] - 1, 0), rows[-1] + 2)
         c = slice(max(cols[0] - 1, 0), cols[-1] + 2)
         color = colors.get(kind, "#eeeeee")
-        out[kind] = cs = ax.contourf(X[c], Y[r], mask[r, c], levels=[0.5, 1.5], colors=[color],
-                                     zorder=0)
+        out[kind] = cs = ax.contourf(X[c], Y[r], mask[r, c].astype(float), levels=[0.5, 1.5],
+                                     colors=[color], zorder=0)
         cs.set_edgecolor(color)
         cs.set_linewidth(0.4)
         if near is not None:     # a type change no computed curve explains: a thin line
-            ax.contour(X, Y, np.ma.masked_where(near, mask), levels=[0.5], colors=[UNCURVED],
-                       linewidths=0.8, zorder=2)
+            ax.contour(X, Y, np.ma.masked_where(near, mask.astype(float)), levels=[0.5],
+                       colors=[UNCURVED], linewidths=0.8, zorder=2)
     return out
 
 
@@ -641,15 +641,7 @@ def _region_label(crowd: Crowd, rmap, kind: str, mask: np.ndarray):
     depth = ndimage.distance_transform_edt(np.pad(box, 1),
                                            sampling=(a.height / ny, a.width / nx))[1:-1, 1:-1]
     xc, yc = rmap.centres()
-    jj, ii = np.ogrid[:box.shape[0], :box.shape[1]]
-    pts = []
-    for _ in range(12):
-        j, i = np.unravel_index(np.argmax(depth), depth.shape)
-        if depth[j, i] <= 0:
-            break
-        pts.append(crowd.to_px(xc[i0 + i], yc[j0 + j])[0])
-        depth[((jj - j) * a.height / ny) ** 2 + ((ii - i) * a.width / nx) ** 2
-              <= (0.5 * depth[j, i]) ** 2] = 0
+    pts = [crowd.to_px(xc[i0 + i], yc[j0 + j])[0] for j, i in _deepest(depth, a, mask.shape)]
     placed = None
     for size in (11, 8.5):
         if placed is not None:
@@ -660,6 +652,26 @@ def _region_label(crowd: Crowd, rmap, kind: str, mask: np.ndarray):
         if placed.clean:
             break
     return placed
+
+
+def _deepest(depth: np.ndarray, area, shape: tuple, n: int = 12) -> list:
+    """Up to ``n`` pixels [(j, i)] of ``depth``: the deepest, then each time the
+    deepest farther than half its depth (in display distance) from those found.
+    Only a window around a found pixel is cleared: no pixel beyond it is that near."""
+    ny, nx = shape
+    jj, ii = np.ogrid[:depth.shape[0], :depth.shape[1]]
+    out = []
+    for _ in range(n):
+        j, i = np.unravel_index(np.argmax(depth), depth.shape)
+        if depth[j, i] <= 0:
+            break
+        out.append((j, i))
+        r = 0.5 * depth[j, i]
+        dj, di = int(r * ny / area.height) + 1, int(r * nx / area.width) + 1
+        rs, cs = slice(max(j - dj, 0), j + dj + 1), slice(max(i - di, 0), i + di + 1)
+        depth[rs, cs][((jj[rs] - j) * area.height / ny) ** 2
+                      + ((ii[:, cs] - i) * area.width / nx) ** 2 <= r ** 2] = 0
+    return out
 
 
 def region_samples(record: dict, out_dir, system, drift: str | None = None) -> list:

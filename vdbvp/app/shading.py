@@ -77,8 +77,20 @@ class RegionMap:
         """Connected areas of one type: [(kind, mask)], the largest first."""
         out = []
         for k, kind in enumerate(self.kinds):
-            lab, n = _label(self.image == k, self.box.periodic_x)
-            out += [(kind, lab == c) for c in range(1, n + 1)]
+            mask = self.image == k
+            rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+            if not len(rows):
+                continue
+            # labelled on its bounding box (the same numbering: raster order is kept);
+            # it joins across the x faces only if it reaches both
+            r = slice(rows[0], rows[-1] + 1)
+            c = slice(cols[0], cols[-1] + 1)
+            wraps = self.box.periodic_x and cols[0] == 0 and cols[-1] == mask.shape[1] - 1
+            lab, n = _label(mask[r, c], wraps)
+            for m in range(1, n + 1):
+                full = np.zeros_like(mask)
+                full[r, c] = lab == m
+                out.append((kind, full))
         return sorted(out, key=lambda p: -p[1].sum())
 
 
@@ -217,12 +229,14 @@ def _label(mask: np.ndarray, periodic_x: bool) -> tuple:
             parent[a] = parent[parent[a]]
             a = parent[a]
         return a
-    for a, b in zip(lab[:, 0], lab[:, -1]):
-        if a and b:
-            ra, rb = root(a), root(b)
-            if ra != rb:
-                parent[max(ra, rb)] = min(ra, rb)
+    faces = np.stack([lab[:, 0], lab[:, -1]], axis=1)
+    for a, b in np.unique(faces[(faces > 0).all(axis=1)], axis=0):
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
     roots = np.array([root(a) for a in range(n + 1)])
+    if (roots == np.arange(n + 1)).all():
+        return lab, n                # nothing joined
     uniq, dense = np.unique(roots, return_inverse=True)   # 0 stays 0 (it is its own root)
     return dense.reshape(-1)[lab], len(uniq) - 1
 
@@ -284,5 +298,5 @@ def _fill_walls(image, walls) -> None:
     unset = image < 0
     if not unset.any() or unset.all():
         return
-    _, (jj, ii) = ndimage.distance_transform_edt(unset, return_indices=True)
+    jj, ii = ndimage.distance_transform_edt(unset, return_distances=False, return_indices=True)
     image[walls] = image[jj[walls], ii[walls]]
