@@ -20,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.layout_engine import TightLayoutEngine  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter  # noqa: E402
@@ -90,6 +91,30 @@ def save(fig, paths: list) -> list:
     return paths
 
 
+def tight_layout(fig, rect=(0, 0, 1, 1)) -> None:
+    """``fig.tight_layout``, but leaving the figure without a layout engine: with one
+    (even the placeholder that tight_layout leaves), savefig draws the figure an
+    extra time before drawing it into the file. Each axes is measured once: with a
+    ``rect`` matplotlib measures all of them twice, at the same positions."""
+    for ax in fig.axes:
+        ax.get_tightbbox = _measured_once(ax.get_tightbbox)
+    try:
+        TightLayoutEngine(rect=rect).execute(fig)
+    finally:
+        for ax in fig.axes:
+            del ax.get_tightbbox         # the method again
+
+
+def _measured_once(get_tightbbox):
+    box = []
+
+    def measured(*args, **kwargs):
+        if not box:
+            box.append(get_tightbbox(*args, **kwargs))
+        return box[0]
+    return measured
+
+
 # ------------------------------------------------------------------ orbits
 @dataclass
 class OrbitAxes:
@@ -158,7 +183,7 @@ def orbit_grid_figure(items: list, title: str | None = None):
     if title:
         fig.suptitle(title, fontsize=12)
     room = _mode_legend(fig, [o for o, _, _ in items], rows_per == 2)
-    fig.tight_layout(rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
+    tight_layout(fig, rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
     _place_orbit_labels(fig, pending)
     return fig
 
@@ -359,7 +384,7 @@ def plane_figure(record: dict, out_dir) -> PlaneDrawing:
     art = draw_plane(ax, record, out_dir, colors)
     ax.legend(handles=legend_handles([art], colors), loc="upper left",
               bbox_to_anchor=(1.02, 1.0), borderaxespad=0, fontsize=8, frameon=False)
-    fig.tight_layout()
+    tight_layout(fig)
     return PlaneDrawing(fig, [art], label_plane(art, fig.canvas.get_renderer()))
 
 
@@ -369,7 +394,7 @@ def panels_figure(records: list, dirs: list, title: str) -> PlaneDrawing:
     arts = [draw_plane(ax, rec, d, colors) for ax, rec, d in zip(axes[0], records, dirs)]
     room = bottom_legend(fig, legend_handles(arts, colors))
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout(rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
+    tight_layout(fig, rect=(0, (room + 0.1) / fig.get_figheight(), 1, 1))
     renderer = fig.canvas.get_renderer()
     return PlaneDrawing(fig, arts, [c for art in arts for c in label_plane(art, renderer)])
 
@@ -508,7 +533,7 @@ def _shade(ax, rmap, colors: dict) -> dict:
     near = np.pad(near_curves(rmap), 1, mode="edge") if rmap.mixed else None
     out = {}
     for k, kind in enumerate(rmap.kinds):
-        mask = (img == k).astype(float)
+        mask = img == k
         if not mask.any():
             continue
         # its bounding box and one pixel around: beyond, no contour
@@ -516,13 +541,13 @@ def _shade(ax, rmap, colors: dict) -> dict:
         r = slice(max(rows[0] - 1, 0), rows[-1] + 2)
         c = slice(max(cols[0] - 1, 0), cols[-1] + 2)
         color = colors.get(kind, "#eeeeee")
-        out[kind] = cs = ax.contourf(X[c], Y[r], mask[r, c], levels=[0.5, 1.5], colors=[color],
-                                     zorder=0)
+        out[kind] = cs = ax.contourf(X[c], Y[r], mask[r, c].astype(float), levels=[0.5, 1.5],
+                                     colors=[color], zorder=0)
         cs.set_edgecolor(color)
         cs.set_linewidth(0.4)
         if near is not None:     # a type change no computed curve explains: a thin line
-            ax.contour(X, Y, np.ma.masked_where(near, mask), levels=[0.5], colors=[UNCURVED],
-                       linewidths=0.8, zorder=2)
+            ax.contour(X, Y, np.ma.masked_where(near, mask.astype(float)), levels=[0.5],
+                       colors=[UNCURVED], linewidths=0.8, zorder=2)
     return out
 
 
@@ -616,15 +641,7 @@ def _region_label(crowd: Crowd, rmap, kind: str, mask: np.ndarray):
     depth = ndimage.distance_transform_edt(np.pad(box, 1),
                                            sampling=(a.height / ny, a.width / nx))[1:-1, 1:-1]
     xc, yc = rmap.centres()
-    jj, ii = np.ogrid[:box.shape[0], :box.shape[1]]
-    pts = []
-    for _ in range(12):
-        j, i = np.unravel_index(np.argmax(depth), depth.shape)
-        if depth[j, i] <= 0:
-            break
-        pts.append(crowd.to_px(xc[i0 + i], yc[j0 + j])[0])
-        depth[((jj - j) * a.height / ny) ** 2 + ((ii - i) * a.width / nx) ** 2
-              <= (0.5 * depth[j, i]) ** 2] = 0
+    pts = [crowd.to_px(xc[i0 + i], yc[j0 + j])[0] for j, i in _deepest(depth, a, mask.shape)]
     placed = None
     for size in (11, 8.5):
         if placed is not None:
@@ -635,6 +652,26 @@ def _region_label(crowd: Crowd, rmap, kind: str, mask: np.ndarray):
         if placed.clean:
             break
     return placed
+
+
+def _deepest(depth: np.ndarray, area, shape: tuple, n: int = 12) -> list:
+    """Up to ``n`` pixels [(j, i)] of ``depth``: the deepest, then each time the
+    deepest farther than half its depth (in display distance) from those found.
+    Only a window around a found pixel is cleared: no pixel beyond it is that near."""
+    ny, nx = shape
+    jj, ii = np.ogrid[:depth.shape[0], :depth.shape[1]]
+    out = []
+    for _ in range(n):
+        j, i = np.unravel_index(np.argmax(depth), depth.shape)
+        if depth[j, i] <= 0:
+            break
+        out.append((j, i))
+        r = 0.5 * depth[j, i]
+        dj, di = int(r * ny / area.height) + 1, int(r * nx / area.width) + 1
+        rs, cs = slice(max(j - dj, 0), j + dj + 1), slice(max(i - di, 0), i + di + 1)
+        depth[rs, cs][((jj[rs] - j) * area.height / ny) ** 2
+                      + ((ii[:, cs] - i) * area.width / nx) ** 2 <= r ** 2] = 0
+    return out
 
 
 def region_samples(record: dict, out_dir, system, drift: str | None = None) -> list:
@@ -714,7 +751,7 @@ def plot_sweep(cfg, per_slice: list, surfaces: list, chains: list, path, path_3d
     fig.colorbar(sm, ax=ax, label=label[sw.parameter])
     fig3.colorbar(sm, ax=ax3, label=label[sw.parameter], shrink=0.6, pad=0.1)
     for f, p in ((fig, path), (fig3, path_3d)):
-        f.tight_layout()
+        tight_layout(f)
         with atomic_path(p) as tmp:
             f.savefig(tmp, dpi=110, format="png")
         plt.close(f)
