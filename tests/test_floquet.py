@@ -479,3 +479,38 @@ def test_fallback_evaluator_flattens_as_python_function(monkeypatch):
     g_val, G = fq._fast(fn)(*args)
     assert np.array_equal(g_val, [5.0, 5.0])
     assert np.array_equal(G.reshape(2, 2, order="F"), [[5.0, 0.0], [3.0, 1.0]])
+
+
+def _general(sol):
+    return fq.multipliers(fq.monodromy(sol))
+
+
+@pytest.mark.parametrize("case", ["E1", "E4", "E6", "E4 split", "FO two stops"])
+def test_planned_floquet_is_the_general_path_bitwise(case):
+    """floquet of a BVPSolution by its plan's matrix alone = multipliers(monodromy(.))."""
+    system, params, splits = {
+        "E1": (VDS, dict(eps=0.8, alpha=ALPHA, phi=math.pi), ()),
+        "E4": (VDS, dict(eps=0.6, alpha=ALPHA, phi=PHI), ()),
+        "E6": (VDS, dict(eps=0.2, alpha=ALPHA, phi=PHI), ()),
+        "E4 split": (VDS, dict(eps=0.6, alpha=ALPHA, phi=PHI), (0,)),
+        "FO two stops": (FO, FO_TWO_STOPS, ())}[case]
+    orbit = _sim(system, **params)
+    bvp = discretize(SignatureProblem(system, orbit.cyclic_signature, splits),
+                     Collocation(ntst=8, adapt=False))
+    sol = BVPSolution(bvp, bvp.guess_from_orbit(orbit), bvp.parameter_values(params))
+    fast, ref = fq._planned_floquet(sol, None, fq.STABILITY_TOL), _general(sol)
+    assert fast is not None and ref.ok
+    assert fast.multipliers.tobytes() == ref.multipliers.tobytes()
+    assert (fast.trivial, fast.max_modulus, fast.stable) == (ref.trivial, ref.max_modulus,
+                                                            ref.stable)
+    assert fq.bifurcation_functions(fast) == fq.bifurcation_functions(ref)
+
+
+def test_planned_floquet_leaves_grazing_to_the_general_path(monkeypatch):
+    """Where a planned row grazes the general path decides, and words the failure."""
+    params = dict(eps=0.2, alpha=ALPHA, phi=PHI)
+    col = solve_orbit(VDS, params, guess=_sim(VDS, **params))
+    monkeypatch.setattr(fq, "TRANSVERSALITY_TOL", 1e300)
+    assert fq._planned_floquet(col, None, fq.STABILITY_TOL) is None
+    fl = fq.floquet(col)
+    assert fl.status is fq.Status.FAILED and "grazing" in fl.message

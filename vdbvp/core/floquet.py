@@ -146,16 +146,18 @@ class Floquet:
     message: str = ""
     method: str = ""
     tol: float = STABILITY_TOL
+    # set once here: the monitors and rows ask it at every point (cached_property's lock
+    # cost more than the value)
+    max_modulus: float | None = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        mu = self.multipliers
+        value = None if not self.ok else float(np.abs(mu).max()) if mu.size else 0.0
+        object.__setattr__(self, "max_modulus", value)
 
     @property
     def ok(self) -> bool:
         return self.status is Status.OK
-
-    @functools.cached_property
-    def max_modulus(self) -> float | None:
-        if not self.ok:
-            return None
-        return float(np.abs(self.multipliers).max()) if self.multipliers.size else 0.0
 
     @property
     def stable(self) -> bool | None:
@@ -307,25 +309,111 @@ class _Plan:
         m0 = bvp.meshes[0]
         self.n, self.shape = n, (self.pieces[-1].span[1], n * m0.d, n * (m0.d + 1))
         self.chain = _chain_function(self.pieces, n, self.shape)
+        self.entries = [_entry_schedule(self.pieces, i, comp) for i in range(len(self.pieces))]
+        self.system, self.k = bvp.system, bvp.k_phase
+        self.names = tuple(bvp.system.state_names)
+
+    def matrix(self, comp: "_Compiled", w: np.ndarray, p: np.ndarray) -> np.ndarray | None:
+        """M as _compose makes it from this plan's legs (the same products in the same
+        order) without building them; None where _compose would take another route or
+        fail (a singular piece, a grazing row, one-sided entries that differ, a _jump
+        that fails), so that the general path decides and words it."""
+        n, nn = self.n, self.n * self.n
+        blocks, salt = self.fn(w, p)
+        phis = self._phis(blocks)
+        if phis is None:
+            return None
+        salt = salt.reshape(-1, nn + 2)
+        ok = (np.abs(salt[:, nn]) > TRANSVERSALITY_TOL * salt[:, nn + 1]).tolist()  # _grazes
+        S = salt[:, :nn].reshape(-1, n, n)
+        M = np.eye(n)
+        for i, (pc, entries) in enumerate(zip(self.pieces, self.entries)):
+            for entry in entries:
+                E = _entry_matrix(comp, pc, entry, S, ok, w[pc.offset: pc.offset + n], p)
+                if E is None:
+                    return None
+                M = E @ M
+            M = phis[i] @ M
+            if pc.event is None:
+                continue
+            if pc.jump_row is not None:
+                if not ok[pc.jump_row]:
+                    return None
+                M = S[pc.jump_row] @ M
+                continue
+            y1 = _vec(pc.mesh.end(w[pc.offset: pc.offset + pc.mesh.nvar]))
+            nxt = self.pieces[(i + 1) % len(self.pieces)].mode
+            try:
+                jump = _jump(self.system, comp, p, i, pc.mode, pc.event, pc.reset, y1, nxt,
+                             pc.label)
+            except MonodromyError:
+                return None
+            M = jump.saltation @ M
+        return M if np.isfinite(M).all() else None
 
     def transfers(self, blocks: np.ndarray) -> list:
         """Phi = d y(1)/d y(0) of each piece's collocation equations at fixed T, or the
         MonodromyError of a singular one: one solve X_k = A_k^-1 B_k per interval."""
+        phis = self._phis(blocks)
+        if phis is not None:
+            return list(phis)
         n, errors = self.n, {}
         blocks = blocks.reshape(self.shape)
         A, B = blocks[:, :, n:], blocks[:, :, :n]
-        try:
-            X = np.linalg.solve(A, B)
-        except np.linalg.LinAlgError:
-            X = np.full(B.shape, np.nan)              # find the singular pieces one by one
-            for i, pc in enumerate(self.pieces):
-                try:
-                    X[slice(*pc.span)] = np.linalg.solve(A[slice(*pc.span)], B[slice(*pc.span)])
-                except np.linalg.LinAlgError as err:
-                    errors[i] = MonodromyError(f"{pc.label}: the collocation Jacobian is "
-                                               f"singular ({err})")
+        X = np.full(B.shape, np.nan)              # find the singular pieces one by one
+        for i, pc in enumerate(self.pieces):
+            try:
+                X[slice(*pc.span)] = np.linalg.solve(A[slice(*pc.span)], B[slice(*pc.span)])
+            except np.linalg.LinAlgError as err:
+                errors[i] = MonodromyError(f"{pc.label}: the collocation Jacobian is "
+                                           f"singular ({err})")
         phis = self.chain(X.ravel())[0].reshape(-1, n, n)
         return [errors.get(i, phis[i]) for i in range(len(self.pieces))]
+
+    def _phis(self, blocks: np.ndarray) -> np.ndarray | None:
+        """Every piece's Phi from one solve of all intervals; None if one is singular."""
+        n = self.n
+        blocks = blocks.reshape(self.shape)
+        try:
+            X = np.linalg.solve(blocks[:, :, n:], blocks[:, :, :n])
+        except np.linalg.LinAlgError:
+            return None
+        return self.chain(X.ravel())[0].reshape(-1, n, n)
+
+
+def _entry_schedule(pieces: list, i: int, comp: "_Compiled") -> list:
+    """[(event, sides, rows, entered)] of piece i's sliding entries, as _sliding_entry
+    takes them: ``entered`` when some piece of its mode follows its event."""
+    pc, out = pieces[i], []
+    for event, sides in comp.sliding.get(pc.mode, {}).items():
+        rows = tuple(pc.entry_rows[event, s] for s in sides if (event, s) in pc.entry_rows)
+        if rows:
+            entered = any(pieces[j - 1].event == event for j in range(len(pieces))
+                          if pieces[j].mode == pc.mode)
+            out.append((event, tuple(sides), rows, entered))
+    return out
+
+
+def _entry_matrix(comp, pc: _Piece, entry: tuple, S, ok: list, y0, p) -> np.ndarray | None:
+    """The saltation _sliding_entry takes for ``entry`` (a planned row, or the numeric
+    one where the row grazes); None where it would raise."""
+    event, sides, rows, entered = entry
+    Ss = []
+    for side, r in zip(sides, rows):
+        if ok[r]:
+            Ss.append(S[r])
+        else:
+            try:
+                Ss.append(saltation_matrix(np.eye(comp.n), comp.grad[event](y0, p),
+                                           comp.f[side](y0, p), comp.f[pc.mode](y0, p))[0])
+            except MonodromyError:
+                if not entered:
+                    return None
+        if entered and Ss:          # the others are not looked at: no spread, errors kept
+            return Ss[0]
+    if not Ss or max(float(np.max(np.abs(E - Ss[0]))) for E in Ss) > PHASE_ROW_TOL:
+        return None
+    return Ss[0]
 
 
 def _chain_function(pieces: list, n: int, shape: tuple):
@@ -680,35 +768,61 @@ def _phase_index(system: HybridSystem) -> int | None:
 def floquet(source, method: str | None = None, tol: float = STABILITY_TOL) -> Floquet:
     """Floquet multipliers of an orbit; a failure gives status FAILED, never a result."""
     try:
+        fast = _planned_floquet(source, method, tol)
+        if fast is not None:
+            return fast
         mono = source if isinstance(source, Monodromy) else monodromy(source, method)
         return multipliers(mono, tol)
     except (VdbvpError, np.linalg.LinAlgError) as err:
         return Floquet.failed(str(err), method or "")
 
 
+def _planned_floquet(source, method: str | None, tol: float) -> Floquet | None:
+    """The collocation multipliers of a BVPSolution from its plan's matrix alone (no
+    legs, Jump or Monodromy objects: most of a point's cost); None: the general path."""
+    if not (isinstance(source, BVPSolution) and method in (None, "collocation")
+            and source.bvp.problem.pieces):
+        return None
+    comp = _compiled(source.bvp.system)
+    w, p = np.asarray(source.w, float), np.asarray(source.p, float)
+    plan = comp.plan(source.bvp)
+    M = plan.matrix(comp, w, p)
+    if M is None:
+        return None
+    flow = None
+    if plan.k is None:                      # autonomous: the field at the start
+        pc = plan.pieces[0]
+        flow = _vec(comp.f[pc.mode](w[pc.offset: pc.offset + comp.n].copy(), p))
+    return _split(M, plan.k, plan.names, flow, "collocation", tol)
+
+
 def multipliers(mono: Monodromy, tol: float = STABILITY_TOL) -> Floquet:
     """Split a monodromy matrix into its trivial multiplier and the others."""
-    if mono.phase_index is not None:
-        mus, trivial = _phase_removed(mono)
+    return _split(mono.matrix, mono.phase_index, mono.state_names, mono.flow, mono.method, tol)
+
+
+def _split(M, k, names, flow, method: str, tol: float) -> Floquet:
+    """:func:`multipliers` of M (``flow`` is read only without a phase, k None)."""
+    if k is not None:
+        mus, trivial = _phase_removed(M, k, names)
     else:
-        mus, trivial = _flow_flagged(mono)
+        mus, trivial = _flow_flagged(M, flow)
     if mus.size > 1:
         mus = mus[np.lexsort((-mus.imag, -np.abs(mus)))]
-    return Floquet(mus, trivial, Status.OK, "", mono.method, tol)
+    return Floquet(mus, trivial, Status.OK, "", method, tol)
 
 
-def _phase_removed(mono: Monodromy):
-    k, M = mono.phase_index, mono.matrix
+def _phase_removed(M, k: int, names):
     row = M[k].copy()
     row[k] -= 1.0                                  # M[k] - e_k
     dev = float(np.abs(row).max())
     if dev > PHASE_ROW_TOL:
-        raise MonodromyError(f"the row of the periodic state {mono.state_names[k]!r} in the "
+        raise MonodromyError(f"the row of the periodic state {names[k]!r} in the "
                              f"monodromy matrix is off e_k by {dev:.3g}: the phase does not "
                              "advance at unit rate in every mode")
-    mus = _eigvals(mono.period_map_jacobian)
+    mus = _eigvals(M[_without(len(names), k)])
     value = complex(M[k, k])
-    return mus, Trivial(TrivialKind.PHASE, value, abs(value - 1), True, mono.state_names[k])
+    return mus, Trivial(TrivialKind.PHASE, value, abs(value - 1), True, names[k])
 
 
 def _eigvals(P: np.ndarray) -> np.ndarray:
@@ -719,10 +833,9 @@ def _eigvals(P: np.ndarray) -> np.ndarray:
     return np.linalg.eigvals(P).astype(complex)
 
 
-def _flow_flagged(mono: Monodromy):
+def _flow_flagged(M, f):
     """Autonomous: the eigenvalue nearest 1 among those whose eigenvector is along f."""
-    mus, V = np.linalg.eig(mono.matrix)
-    f = mono.flow
+    mus, V = np.linalg.eig(M)
     if not np.linalg.norm(f) > 0:
         raise MonodromyError("the vector field vanishes at the orbit's start: no flow "
                              "direction to identify the trivial multiplier by")
@@ -760,6 +873,10 @@ def bifurcation_functions(fl: Floquet) -> dict:
     if not fl.ok:
         return {name: math.nan for name in ("stability", "FP", "PD", "NS")}
     mu, prod = fl.multipliers, np.multiply.reduce      # np.prod without its wrapper
+    if mu.size == 1:            # one state besides the phase: the products are mu -+ 1 and 1
+        m = complex(mu[0])
+        return {"stability": fl.max_modulus - 1, "FP": (m - 1).real, "PD": (m + 1).real,
+                "NS": 1.0}
     pairs = [mu[i] * mu[j] - 1 for i in range(len(mu)) for j in range(i + 1, len(mu))]
     return {"stability": fl.max_modulus - 1, "FP": float(prod(mu - 1).real),
             "PD": float(prod(mu + 1).real), "NS": float(prod(np.array(pairs, complex)).real)}
