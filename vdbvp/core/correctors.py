@@ -116,7 +116,7 @@ class ArclengthSystem:
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         x = self.lu.solve(b)
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise CorrectorError("corrector: the linear solve gave non-finite values")
         return x
 

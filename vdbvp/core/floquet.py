@@ -152,7 +152,12 @@ class Floquet:
 
     def __post_init__(self):
         mu = self.multipliers
-        value = None if not self.ok else float(np.abs(mu).max()) if mu.size else 0.0
+        if not self.ok:
+            value = None
+        elif mu.size == 1:                       # hypot, as np.abs: without its set-up
+            value = abs(complex(mu[0]))
+        else:
+            value = float(np.abs(mu).max()) if mu.size else 0.0
         object.__setattr__(self, "max_modulus", value)
 
     @property
@@ -813,9 +818,9 @@ def _split(M, k, names, flow, method: str, tol: float) -> Floquet:
 
 
 def _phase_removed(M, k: int, names):
-    row = M[k].copy()
+    row = M[k].tolist()         # plain floats: M is finite (monodromy checks it)
     row[k] -= 1.0                                  # M[k] - e_k
-    dev = float(np.abs(row).max())
+    dev = max(map(abs, row))
     if dev > PHASE_ROW_TOL:
         raise MonodromyError(f"the row of the periodic state {names[k]!r} in the "
                              f"monodromy matrix is off e_k by {dev:.3g}: the phase does not "
