@@ -123,6 +123,11 @@ def _square(x):
     return x * x
 
 
+def _worker_profiling(_):
+    import dask
+    return dask.config.get("distributed.worker.profile.enabled")
+
+
 @pytest.mark.slow
 def test_engines_return_results_in_order_and_name_a_failed_task():
     seen = []
@@ -136,6 +141,8 @@ def test_engines_return_results_in_order_and_name_a_failed_task():
                                                 r"refused$"):
                 eng.map(_square, [1, 3], names=["cell 1", "cell 3"])
         assert local.describe() == {"kind": "dask-local", "workers": 2}
+        # the local workers' stack sampler is off (nothing shows its samples)
+        assert local.map(_worker_profiling, [0, 1]) == [False, False]
     assert isinstance(make_engine(None, None), SerialEngine)
     assert isinstance(make_engine(None, 1), SerialEngine)
     with pytest.raises(EngineError, match="not both"):

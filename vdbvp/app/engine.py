@@ -116,17 +116,22 @@ class DaskEngine(Engine):
         """The client; a local cluster is started here (its scheduler first, then the
         workers, so that Ctrl-C while they start finds them to stop)."""
         if self.client is None:
+            import dask
             from distributed import Client, LocalCluster
             try:
-                # no dashboard; the scheduler's HTTP routes on a free local port
-                self.cluster = LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
-                                            dashboard_address=None,
-                                            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                                            silence_logs=logging.CRITICAL)
-                self.client = Client(self.cluster, set_as_default=False,
-                                     timeout=CONNECT_TIMEOUT)
-                self.cluster.scale(self.workers)
-                self.client.wait_for_workers(self.workers)
+                # no dashboard, so no use for the workers' statistical profiler: it
+                # samples the task's stack every 10 ms (~8% of a reproduction's CPU)
+                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                    # the scheduler's HTTP routes on a free local port
+                    self.cluster = LocalCluster(
+                        n_workers=0, threads_per_worker=1, processes=True,
+                        dashboard_address=None,
+                        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                        silence_logs=logging.CRITICAL)
+                    self.client = Client(self.cluster, set_as_default=False,
+                                         timeout=CONNECT_TIMEOUT)
+                    self.cluster.scale(self.workers)
+                    self.client.wait_for_workers(self.workers)
             except BaseException:
                 self._stop()
                 raise
