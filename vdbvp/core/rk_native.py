@@ -35,6 +35,7 @@ import ctypes
 
 import numpy as np
 
+from ..errors import VdbvpError
 from .compiled import BuildError, CompileOptions, FastFunction, agrees, build_library, \
     casadi_source
 from .rk import EXPONENT, MAX_FACTOR, MIN_FACTOR, SAFETY, Dense, Dop853
@@ -151,17 +152,18 @@ class NativeSteps:
         self._fn.argtypes, self._fn.restype = _ARGS, ctypes.c_int
         n, self.m = dop.n, max(dop.m, 1)
         self.p, self.tol, self.th = np.zeros(dop.step.ins[1].size), np.zeros(2), np.zeros(2)
-        self.t, self.z, self.F = np.zeros(CHUNK + 1), np.zeros((CHUNK + 1, n)), np.zeros((CHUNK, 7, n))
+        self.t, self.z = np.zeros(CHUNK + 1), np.zeros((CHUNK + 1, n))
+        self.F = np.zeros((CHUNK, 7, n))
         self.G, self.C = np.zeros(max(self.m * dop.k, 1)), np.zeros(max(dop.k, 1))
         self.info = np.zeros(2, np.int64)
+        self._bufs = [a.ctypes.data for a in (self.t, self.z, self.F, self.G, self.C,
+                                              *self._work, self.info)]
         self._watch_buffers(4)
 
     def _watch_buffers(self, nw: int) -> None:
-        self.wk, self.hist, self.hn = np.zeros(nw, np.int64), np.zeros(4 * nw), np.zeros(nw, np.int64)
-        a = lambda x: x.ctypes.data    # noqa: E731
-        self._ptrs = [a(self.wk), a(self.hist), a(self.hn)]
-        self._bufs = [a(self.t), a(self.z), a(self.F), a(self.G), a(self.C), a(self._work[0]),
-                      a(self._work[1]), a(self.info)]
+        self.wk, self.hn = np.zeros(nw, np.int64), np.zeros(nw, np.int64)
+        self.hist = np.zeros(4 * nw)
+        self._ptrs = [a.ctypes.data for a in (self.wk, self.hist, self.hn)]
 
     def advance(self, run, watches: list, k_phase: int | None, t_section: float, limit: int):
         nw, n = len(watches), self.dop.n
@@ -179,7 +181,7 @@ class NativeSteps:
                         -1 if k_phase is None else k_phase, t_section, min(limit, CHUNK),
                         *self._bufs)
         if flag:
-            raise BuildError(f"{self.dop.step_fn.name()}: evaluation failed ({flag})")
+            raise VdbvpError(f"{self.dop.step_fn.name()}: evaluation failed ({flag})")
         taken, code = int(self.info[0]), int(self.info[1])
         return self._taken(run, watches, taken, code), code
 
