@@ -538,3 +538,15 @@ def test_brent_finds_the_root_scipy_finds(f, a, b):
     from vdbvp.core.simulate import _brent
     ref = brentq(f, a, b, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200)
     assert abs(_brent(f, a, b, f(a), f(b)) - ref) <= 2e-15 + 8 * np.finfo(float).eps * abs(ref)
+
+
+def test_brent_reports_a_nan_event_and_a_stall_as_simulation_errors():
+    """A NaN value inside the bracket, or no convergence, is a SimulationError (a
+    labelled cell in discovery), not a bare RuntimeError."""
+    from vdbvp.core.simulate import _brent
+    from vdbvp.errors import SimulationError
+    nan_inside = lambda x: float("nan") if 0.2 < x < 0.8 else x - 0.5    # noqa: E731
+    with pytest.raises(SimulationError, match="NaN"):
+        _brent(nan_inside, 0.0, 1.0, -0.5, 0.5)
+    with pytest.raises(SimulationError, match="did not converge in 3 iterations"):
+        _brent(lambda x: x ** 3 - 0.2, -0.5, 1.2, -0.325, 1.528, maxiter=3)

@@ -216,7 +216,6 @@ class Dop853:
         self.n = f.numel_in(0)
         self.k = events.numel_out(0) if events is not None else 0
         self.m = substeps if self.k else 0
-        self.rhs = FastFunction(f)
         self.first = FastFunction(initial_step_function(f))
         self.step_fn = step_function(f, events, self.m)
         self.step = FastFunction(self.step_fn)

@@ -198,7 +198,10 @@ def _brent(f, a: float, b: float, fa: float, fb: float, xtol: float = 1e-15,
         a, fa = b, fb
         b += d if abs(d) > tol else (tol if half > 0 else -tol)
         fb = f(b)
-    raise RuntimeError(f"Brent's method did not converge in {maxiter} iterations")
+        if fb != fb:                          # NaN: no sign to bracket with
+            raise SimulationError(f"an event's value is NaN at t = {b:.15g} while locating it")
+    raise SimulationError(f"locating an event in [{a:.15g}, {b:.15g}]: Brent's method did "
+                          f"not converge in {maxiter} iterations")
 
 
 class _Piece:
