@@ -103,3 +103,15 @@ def test_without_a_compiler_the_python_loop_runs_and_says_so(tmp_path, calls):
     assert any("interpreted path" in str(w.message) for w in seen) and calls[0] == 0
     assert _fingerprint(got) == _fingerprint(periodic_orbit(VDS, pt, FAST))
     assert np.isfinite(got.info["isolation"])
+
+
+def test_a_cache_folder_that_cannot_be_made_falls_back_too(tmp_path, calls):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    bad = CompileOptions(functions=True, cache_dir=str(blocker / "cache"))
+    pt = dict(alpha=0.456, phi=math.pi, eps=0.8)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        got = periodic_orbit(VDS, pt, dataclasses.replace(FAST, native=bad))
+    assert any("cache folder" in str(w.message) for w in seen) and calls[0] == 0
+    assert _fingerprint(got) == _fingerprint(periodic_orbit(VDS, pt, FAST))

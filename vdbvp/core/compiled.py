@@ -81,9 +81,14 @@ def warn_fallback(what: str, reason: str) -> None:
 
 def _safe_folder(folder: Path) -> Path:
     """The cache folder, created private; a folder others can write to is refused
-    (a library loaded from it runs as this user)."""
-    folder.mkdir(parents=True, exist_ok=True, mode=0o700)
-    st = folder.stat()
+    (a library loaded from it runs as this user). One that cannot be made (read-only,
+    a file in the way) is a BuildError too: the callers fall back, warned."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        st = folder.stat()
+    except OSError as exc:
+        raise BuildError(f"cache folder {folder}: {exc.strerror or exc}; give "
+                         "CompileOptions(cache_dir=...)") from None
     if st.st_uid != os.getuid() or st.st_mode & 0o022:
         raise BuildError(f"cache folder {folder} is not private to this user (owner or "
                          "group/world write); give CompileOptions(cache_dir=...)")
